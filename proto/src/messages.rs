@@ -1,0 +1,165 @@
+//! Message bodies. Field names are the wire names (MessagePack maps).
+
+use serde::{Deserialize, Serialize};
+
+/// Which side of the coupling a participant is.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq, Hash)]
+#[serde(rename_all = "snake_case")]
+pub enum Role {
+    Fluid,
+    Structure,
+}
+
+impl Role {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Fluid => "fluid",
+            Role::Structure => "structure",
+        }
+    }
+}
+
+/// Kind of error carried in an error reply.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorKind {
+    /// The scene or request is invalid.
+    Config,
+    /// NaN/Inf, a wall penetrated, a solver that did not converge.
+    Numerical,
+    /// Wrong version, undecodable body, unknown verb.
+    Protocol,
+    /// A call out of order (advance before configure, read without write).
+    State,
+    /// Anything else inside the participant.
+    Internal,
+}
+
+/// `hello` request.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Hello {
+    pub version: u32,
+    /// Name of the caller (the coupler).
+    pub from: String,
+}
+
+/// `hello` reply.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct HelloReply {
+    pub version: u32,
+    pub role: Role,
+    /// Implementation name, e.g. "fluid-node 0.1.0".
+    pub name: String,
+    /// Optional features, e.g. "checkpoint", "save_state", "snapshot".
+    pub capabilities: Vec<String>,
+}
+
+/// `configure` request: the whole scene, as TOML text with overrides applied.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Configure {
+    pub version: u32,
+    /// Scene TOML. A participant reads its own section (`[fluid]` or
+    /// `[structure]`) and the `[run]` and `[[probe]]` sections.
+    pub scene: String,
+    /// Number of worker threads the participant may use (0 = all cores).
+    pub threads: u32,
+}
+
+/// The interface a participant exposes: points in scene coordinates (m),
+/// unit normals (pointing from the structure into the fluid) and tributary
+/// areas (m²).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct InterfaceMesh {
+    pub points: Vec<[f64; 3]>,
+    pub normals: Vec<[f64; 3]>,
+    pub areas: Vec<f64>,
+}
+
+impl InterfaceMesh {
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
+
+/// `configure` reply.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ConfigureReply {
+    pub version: u32,
+    pub mesh: InterfaceMesh,
+    /// Names of the probes this participant evaluates, in the order of
+    /// `AdvanceReply::probes`.
+    pub probes: Vec<String>,
+    /// Largest stable time step the participant can take, s (∞ if none).
+    pub dt_max: f64,
+}
+
+/// A named field over the interface points: `components` values per point.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Field {
+    pub name: String,
+    pub components: u32,
+    pub values: Vec<f64>,
+}
+
+impl Field {
+    pub fn new(name: &str, components: u32, values: Vec<f64>) -> Self {
+        Self {
+            name: name.to_string(),
+            components,
+            values,
+        }
+    }
+}
+
+/// Find a field by name.
+pub fn field<'a>(fields: &'a [Field], name: &str) -> Option<&'a Field> {
+    fields.iter().find(|f| f.name == name)
+}
+
+/// `advance` request: advance the window `[t, t + dt]`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Advance {
+    pub version: u32,
+    pub window: u64,
+    pub iteration: u32,
+    pub t: f64,
+    pub dt: f64,
+    pub fields: Vec<Field>,
+}
+
+/// `advance` reply.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct AdvanceReply {
+    pub version: u32,
+    pub fields: Vec<Field>,
+    /// Largest time step the participant can take next, s.
+    pub dt_next: f64,
+    /// Probe values at the end of the window, in the order of `ConfigureReply::probes`.
+    pub probes: Vec<f64>,
+    /// Internal sub-steps taken in the window.
+    pub substeps: u32,
+    /// Free-form diagnostics (e.g. "ppe_iterations").
+    pub stats: Vec<(String, f64)>,
+}
+
+/// Output fields for VTK.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Snapshot {
+    pub version: u32,
+    pub t: f64,
+    pub points: Vec<[f64; 3]>,
+    /// Quads (point indices) for surfaces; empty for point clouds.
+    pub quads: Vec<[u32; 4]>,
+    pub scalars: Vec<Field>,
+}
+
+/// `finalize` reply.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct FinalizeReply {
+    pub version: u32,
+    /// Summary entries the participant contributes to `summary.json`.
+    pub summary: Vec<(String, f64)>,
+}

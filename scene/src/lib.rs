@@ -1,0 +1,144 @@
+//! The project's scene format and the output files every binary writes.
+//!
+//! - [`load`]: TOML text, `--set` overrides, errors naming file, line and key.
+//! - [`RunSection`], [`ProbeSpec`]: the sections shared by every scene.
+//! - [`output`]: `probes.csv` and `summary.json`.
+//! - [`vtk`]: ParaView files (`.vtp` point clouds and surfaces, `.pvd` series).
+//!
+//! Each solver crate defines the typed section it owns (`[structure]`,
+//! `[fluid]`); the binaries compose them into a top-level struct and call
+//! [`SceneDoc::parse`]. Units are SI throughout.
+
+pub mod load;
+pub mod output;
+pub mod vtk;
+
+pub use load::{SceneDoc, SceneError};
+use serde::{Deserialize, Serialize};
+
+/// `[run]`: what every scene has.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSection {
+    /// Name of the run (used in output and as the default Zenoh run id).
+    pub name: String,
+    /// Physical end time, s.
+    pub end_time: f64,
+    /// Interval between output rows and snapshots, s.
+    pub output_interval: f64,
+    /// Write VTK snapshots (default true).
+    #[serde(default = "yes")]
+    pub vtk: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl RunSection {
+    /// Check the values; `doc` names the file in the error.
+    pub fn validate(&self, doc: &SceneDoc) -> Result<(), SceneError> {
+        if !(self.end_time.is_finite() && self.end_time > 0.0) {
+            return Err(doc.invalid("run.end_time", "must be a positive number of seconds"));
+        }
+        if !(self.output_interval.is_finite() && self.output_interval > 0.0) {
+            return Err(doc.invalid(
+                "run.output_interval",
+                "must be a positive number of seconds",
+            ));
+        }
+        if self.name.trim().is_empty() {
+            return Err(doc.invalid("run.name", "must not be empty"));
+        }
+        Ok(())
+    }
+}
+
+/// What a probe measures.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ProbeKind {
+    /// Structure: displacement along the plate normal (beam: transverse), m.
+    Displacement,
+    /// Structure: largest surface von Mises stress at the point, Pa.
+    VonMises,
+    /// Fluid: wall pressure at a point, Pa.
+    Pressure,
+    /// Fluid: water height at a vertical column through `position`, m.
+    WaterHeight,
+    /// Fluid: largest coordinate of fluid along `axis`, m.
+    SurgeFront,
+}
+
+impl ProbeKind {
+    /// Is this probe evaluated by the structure solver?
+    pub fn is_structure(self) -> bool {
+        matches!(self, ProbeKind::Displacement | ProbeKind::VonMises)
+    }
+}
+
+/// `[[probe]]`: a named measurement recorded every output interval.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProbeSpec {
+    /// Column name in `probes.csv`.
+    pub name: String,
+    pub kind: ProbeKind,
+    /// Point in scene coordinates (m). For 2D scenes the third component may be omitted.
+    #[serde(default)]
+    pub position: Option<Vec<f64>>,
+    /// Axis for `surge_front` ("x", "y" or "z"; default "x").
+    #[serde(default)]
+    pub axis: Option<String>,
+    /// Low-pass cut-off frequency for `pressure` probes, Hz: adds a column
+    /// `<name>_filtered` (first-order filter). None: raw only.
+    #[serde(default)]
+    pub filter_hz: Option<f64>,
+    /// Averaging radius for `pressure` probes, m (default: the fluid's effective radius).
+    #[serde(default)]
+    pub radius: Option<f64>,
+}
+
+impl ProbeSpec {
+    /// The position as a 3-vector (2D positions get z = 0), or an error naming the probe.
+    pub fn point(&self, doc: &SceneDoc, index: usize) -> Result<[f64; 3], SceneError> {
+        let key = format!("probe[{index}].position");
+        let p = self
+            .position
+            .as_ref()
+            .ok_or_else(|| doc.invalid(&key, format!("probe `{}` needs a position", self.name)))?;
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(doc.invalid(&key, "must be finite"));
+        }
+        match p.len() {
+            2 => Ok([p[0], p[1], 0.0]),
+            3 => Ok([p[0], p[1], p[2]]),
+            n => Err(doc.invalid(&key, format!("needs 2 or 3 coordinates, got {n}"))),
+        }
+    }
+}
+
+/// Check probe names are unique and non-empty.
+pub fn validate_probes(doc: &SceneDoc, probes: &[ProbeSpec]) -> Result<(), SceneError> {
+    let mut seen = std::collections::BTreeSet::new();
+    for (i, p) in probes.iter().enumerate() {
+        if p.name.trim().is_empty() || p.name.contains(',') {
+            return Err(doc.invalid(
+                format!("probe[{i}].name"),
+                "must be non-empty and contain no comma",
+            ));
+        }
+        if !seen.insert(p.name.clone()) {
+            return Err(doc.invalid(
+                format!("probe[{i}].name"),
+                format!("`{}` is used twice", p.name),
+            ));
+        }
+        if let Some(f) = p.filter_hz {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(doc.invalid(format!("probe[{i}].filter_hz"), "must be positive"));
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,194 @@
+//! `probes.csv` (streamed, flushed row by row so a killed run keeps what it
+//! wrote) and `summary.json` (status, timings, per-probe statistics).
+
+use serde::Serialize;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// Running statistics of one probe.
+#[derive(Clone, Debug, Serialize)]
+pub struct ProbeStats {
+    pub max: f64,
+    pub t_max: f64,
+    pub min: f64,
+    pub t_min: f64,
+    pub mean: f64,
+    #[serde(skip)]
+    sum: f64,
+    #[serde(skip)]
+    count: usize,
+}
+
+impl Default for ProbeStats {
+    fn default() -> Self {
+        Self {
+            max: f64::NAN,
+            t_max: f64::NAN,
+            min: f64::NAN,
+            t_min: f64::NAN,
+            mean: f64::NAN,
+            sum: 0.0,
+            count: 0,
+        }
+    }
+}
+
+impl ProbeStats {
+    /// Add a sample; non-finite samples are ignored for the statistics.
+    pub fn push(&mut self, t: f64, v: f64) {
+        if !v.is_finite() {
+            return;
+        }
+        if self.count == 0 || v > self.max {
+            self.max = v;
+            self.t_max = t;
+        }
+        if self.count == 0 || v < self.min {
+            self.min = v;
+            self.t_min = t;
+        }
+        self.sum += v;
+        self.count += 1;
+        self.mean = self.sum / self.count as f64;
+    }
+}
+
+/// Streams `probes.csv` and keeps statistics for `summary.json`.
+pub struct ProbeWriter {
+    names: Vec<String>,
+    stats: Vec<ProbeStats>,
+    out: Option<BufWriter<File>>,
+    path: PathBuf,
+    rows: usize,
+}
+
+impl ProbeWriter {
+    /// Create `dir/probes.csv` with header `t,<names>`.
+    pub fn create(dir: &Path, names: Vec<String>) -> std::io::Result<Self> {
+        let path = dir.join("probes.csv");
+        let mut out = BufWriter::new(File::create(&path)?);
+        write!(out, "t")?;
+        for n in &names {
+            write!(out, ",{n}")?;
+        }
+        writeln!(out)?;
+        out.flush()?;
+        let stats = vec![ProbeStats::default(); names.len()];
+        Ok(Self {
+            names,
+            stats,
+            out: Some(out),
+            path,
+            rows: 0,
+        })
+    }
+
+    /// Statistics only, no file (for in-memory runs and tests).
+    pub fn in_memory(names: Vec<String>) -> Self {
+        let stats = vec![ProbeStats::default(); names.len()];
+        Self {
+            names,
+            stats,
+            out: None,
+            path: PathBuf::new(),
+            rows: 0,
+        }
+    }
+
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
+    /// Append one row (values in the order of the names) and flush it.
+    pub fn push(&mut self, t: f64, values: &[f64]) -> std::io::Result<()> {
+        if values.len() != self.names.len() {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!(
+                    "probe row has {} values for {} probes",
+                    values.len(),
+                    self.names.len()
+                ),
+            ));
+        }
+        for (s, &v) in self.stats.iter_mut().zip(values) {
+            s.push(t, v);
+        }
+        if let Some(out) = self.out.as_mut() {
+            write!(out, "{t:.9e}")?;
+            for v in values {
+                write!(out, ",{v:.9e}")?;
+            }
+            writeln!(out)?;
+            out.flush()?;
+        }
+        self.rows += 1;
+        Ok(())
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// `{name: {max, t_max, min, t_min, mean}}` for `summary.json`.
+    pub fn stats_json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for (n, s) in self.names.iter().zip(&self.stats) {
+            m.insert(
+                n.clone(),
+                serde_json::to_value(s).unwrap_or(serde_json::Value::Null),
+            );
+        }
+        serde_json::Value::Object(m)
+    }
+
+    pub fn stats(&self, name: &str) -> Option<&ProbeStats> {
+        self.names
+            .iter()
+            .position(|n| n == name)
+            .map(|i| &self.stats[i])
+    }
+}
+
+/// Write `summary.json` atomically (temp file, then rename), so a reader never
+/// sees half a file. NaN values are written as null.
+pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> std::io::Result<()> {
+    let tmp = dir.join("summary.json.tmp");
+    let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, dir.join("summary.json"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_track_extremes_and_mean() {
+        let mut s = ProbeStats::default();
+        for (t, v) in [(0.0, 1.0), (1.0, 3.0), (2.0, -1.0), (3.0, f64::NAN)] {
+            s.push(t, v);
+        }
+        assert_eq!((s.max, s.t_max, s.min, s.t_min), (3.0, 1.0, -1.0, 2.0));
+        assert!((s.mean - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn writes_csv_rows() {
+        let dir = std::env::temp_dir().join(format!("scene-out-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = ProbeWriter::create(&dir, vec!["A".into(), "B".into()]).unwrap();
+        w.push(0.5, &[1.0, 2.0]).unwrap();
+        assert!(w.push(0.6, &[1.0]).is_err());
+        let text = std::fs::read_to_string(dir.join("probes.csv")).unwrap();
+        let lines: Vec<_> = text.lines().collect();
+        assert_eq!(lines[0], "t,A,B");
+        assert_eq!(lines.len(), 2);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
