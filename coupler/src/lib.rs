@@ -1,1 +1,16 @@
-//! placeholder
+//! The coupler: everything between the fluid and the structure.
+//!
+//! - [`kfbi`]: kernel-function-based interpolation (paper eqs. 17–18) between
+//!   interface particles and structure nodes, built once per run as a sparse
+//!   row-normalized matrix; consistent for displacements, conservative for forces.
+//! - [`acceleration`]: constant relaxation, Aitken, IQN-ILS (with reuse of
+//!   past windows and a QR filter).
+//! - [`config`]: the `[coupling]` scene section.
+//! - [`scheme`]: the window loop (explicit serial-staggered, implicit with
+//!   checkpoint/restore), driving any [`proto::Participant`]s.
+
+pub mod acceleration;
+pub mod config;
+pub mod kfbi;
+pub mod run;
+pub mod scheme;

@@ -1,0 +1,682 @@
+//! The coupling window loop (paper §2: a partitioned approach).
+//!
+//! The interface unknown is the structure's state on its interface nodes,
+//! `x = [d; v·Δt]` (displacements and window-scaled velocities, both in m),
+//! so one residual norm covers both. One window `[t, t + Δt]`:
+//!
+//! - explicit (serial staggered, as in the paper): the fluid advances with the
+//!   wall at the predicted `d + Δt v` moving at `v`, returns particle
+//!   pressures; KFBI maps them to nodal forces; the structure advances.
+//! - implicit: both sides write a checkpoint; iterate fluid(x) → forces →
+//!   structure → x̃ until `|x̃ − x| / |x̃| < tolerance`, restoring both sides
+//!   between iterations and updating `x` by the configured acceleration.
+//!
+//! A scene with only a fluid or only a structure runs that participant
+//! alone, in windows as long as the output interval (the participant
+//! sub-steps internally: nothing is exchanged).
+
+use crate::acceleration::Accelerator;
+use crate::config::{CouplingConfig, OnMaxIterations, SchemeKind};
+use crate::kfbi::{pressure_forces, Kfbi, MappingError, Patches};
+use proto::{
+    field, Advance, AdvanceReply, Configure, ConfigureReply, Field, InterfaceMesh, Participant,
+    ParticipantError, Role, PROTOCOL_VERSION,
+};
+
+/// Errors of a coupled run. Each names the participant or the window.
+#[derive(Debug, thiserror::Error)]
+pub enum CouplingError {
+    #[error("{role} participant failed at window {window} (t = {t:.6} s) in `{verb}`: {source}")]
+    Participant {
+        role: &'static str,
+        verb: &'static str,
+        window: u64,
+        t: f64,
+        #[source]
+        source: ParticipantError,
+    },
+    #[error("interface mapping: {0}")]
+    Mapping(#[from] MappingError),
+    #[error("window {window} (t = {t:.6} s): coupling did not converge in {iterations} iterations (relative residual {residual:.3e})")]
+    MaxIterations {
+        window: u64,
+        t: f64,
+        iterations: u32,
+        residual: f64,
+    },
+    #[error("{role} reply at window {window}: {message}")]
+    Reply {
+        role: &'static str,
+        window: u64,
+        message: String,
+    },
+    #[error("non-finite interface value from the {role} at window {window} (t = {t:.6} s)")]
+    NonFinite {
+        role: &'static str,
+        window: u64,
+        t: f64,
+    },
+    #[error("the scene has neither a fluid nor a structure")]
+    Empty,
+    #[error("writing output: {0}")]
+    Output(#[from] std::io::Error),
+}
+
+/// What happened in one window (a row of `coupling.csv`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WindowReport {
+    pub window: u64,
+    /// Time at the end of the window, s.
+    pub t: f64,
+    pub dt: f64,
+    pub iterations: u32,
+    /// Relative residual of the accepted iterate (0 for explicit / uncoupled).
+    pub residual: f64,
+    pub converged: bool,
+    /// The structure solve was skipped (dry wall, structure at rest).
+    pub skipped_structure: bool,
+}
+
+struct Side {
+    p: Box<dyn Participant>,
+    role: Role,
+    reply: ConfigureReply,
+    probes: Vec<f64>,
+    dt_next: f64,
+    stats: Vec<(String, f64)>,
+}
+
+impl Side {
+    fn err(
+        &self,
+        verb: &'static str,
+        window: u64,
+        t: f64,
+    ) -> impl FnOnce(ParticipantError) -> CouplingError {
+        let role = self.role.as_str();
+        move |source| CouplingError::Participant {
+            role,
+            verb,
+            window,
+            t,
+            source,
+        }
+    }
+}
+
+/// A configured coupled (or single-participant) run.
+pub struct Coupling {
+    fluid: Option<Side>,
+    structure: Option<Side>,
+    map: Option<Kfbi>,
+    cfg: CouplingConfig,
+    accel: Accelerator,
+    /// Accepted interface state on the structure nodes: [d (3N); v (3N)].
+    d: Vec<f64>,
+    v: Vec<f64>,
+    t: f64,
+    window: u64,
+    /// Every force and structure output so far was exactly zero.
+    quiescent: bool,
+    forces: Vec<f64>,
+    scratch: Vec<f64>,
+    pub skipped_windows: u64,
+    pub total_iterations: u64,
+    pub max_iterations_seen: u32,
+    pub unconverged_windows: u64,
+}
+
+fn configure(
+    mut p: Box<dyn Participant>,
+    role: Role,
+    scene: &str,
+    threads: u32,
+) -> Result<Side, CouplingError> {
+    let hello = p.hello();
+    if hello.version != PROTOCOL_VERSION {
+        return Err(CouplingError::Participant {
+            role: role.as_str(),
+            verb: "hello",
+            window: 0,
+            t: 0.0,
+            source: ParticipantError::protocol(format!(
+                "protocol version {} (coupler speaks {PROTOCOL_VERSION})",
+                hello.version
+            )),
+        });
+    }
+    let reply = p
+        .configure(&Configure {
+            version: PROTOCOL_VERSION,
+            scene: scene.to_string(),
+            threads,
+        })
+        .map_err(|source| CouplingError::Participant {
+            role: role.as_str(),
+            verb: "configure",
+            window: 0,
+            t: 0.0,
+            source,
+        })?;
+    let m = &reply.mesh;
+    if m.normals.len() != m.points.len() || m.areas.len() != m.points.len() {
+        return Err(CouplingError::Reply {
+            role: role.as_str(),
+            window: 0,
+            message: format!(
+                "interface mesh has {} points, {} normals, {} areas",
+                m.points.len(),
+                m.normals.len(),
+                m.areas.len()
+            ),
+        });
+    }
+    let n = reply.probes.len();
+    Ok(Side {
+        p,
+        role,
+        probes: vec![f64::NAN; n],
+        dt_next: reply.dt_max,
+        reply,
+        stats: Vec::new(),
+    })
+}
+
+/// Typical spacing of a point set: the median nearest-neighbour distance.
+fn spacing(points: &[[f64; 3]]) -> f64 {
+    if points.len() < 2 {
+        return 0.0;
+    }
+    let step = (points.len() / 64).max(1);
+    let mut d: Vec<f64> = points
+        .iter()
+        .step_by(step)
+        .map(|p| {
+            points
+                .iter()
+                .filter(|q| *q != p)
+                .map(|q| {
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+        .filter(|v| v.is_finite())
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied().unwrap_or(0.0)
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+impl Coupling {
+    /// Say hello to and configure the participants the scene needs, and build
+    /// the mapping between their interfaces.
+    pub fn new(
+        fluid: Option<Box<dyn Participant>>,
+        structure: Option<Box<dyn Participant>>,
+        scene: &str,
+        threads: u32,
+        cfg: CouplingConfig,
+    ) -> Result<Self, CouplingError> {
+        let fluid = match fluid {
+            Some(p) => Some(configure(p, Role::Fluid, scene, threads)?),
+            None => None,
+        };
+        let structure = match structure {
+            Some(p) => Some(configure(p, Role::Structure, scene, threads)?),
+            None => None,
+        };
+        if fluid.is_none() && structure.is_none() {
+            return Err(CouplingError::Empty);
+        }
+        let mut map = None;
+        let mut nodes = 0;
+        if let (Some(f), Some(s)) = (&fluid, &structure) {
+            let fm: &InterfaceMesh = &f.reply.mesh;
+            let sm: &InterfaceMesh = &s.reply.mesh;
+            nodes = sm.len();
+            if !fm.is_empty() {
+                let radius = cfg
+                    .radius
+                    .unwrap_or_else(|| 1.5 * spacing(&sm.points).max(spacing(&fm.points)));
+                // 2D scenes lie in the x–y plane: every point and normal has z = 0.
+                let dim = if fm.points.iter().chain(&fm.normals).all(|p| p[2] == 0.0) {
+                    2
+                } else {
+                    3
+                };
+                let patches = Patches {
+                    points: &fm.points,
+                    normals: &fm.normals,
+                    areas: &fm.areas,
+                    dim,
+                };
+                let m = Kfbi::with_patches(patches, &sm.points, radius, cfg.subsamples)?;
+                tracing::info!(
+                    particles = m.particles(),
+                    nodes = m.nodes(),
+                    nnz = m.nnz(),
+                    radius,
+                    "KFBI mapping built"
+                );
+                map = Some(m);
+            }
+        }
+        let accel = Accelerator::new(cfg.method());
+        Ok(Self {
+            fluid,
+            structure,
+            map,
+            accel,
+            cfg,
+            d: vec![0.0; 3 * nodes],
+            v: vec![0.0; 3 * nodes],
+            t: 0.0,
+            window: 0,
+            quiescent: true,
+            forces: Vec::new(),
+            scratch: Vec::new(),
+            skipped_windows: 0,
+            total_iterations: 0,
+            max_iterations_seen: 0,
+            unconverged_windows: 0,
+        })
+    }
+
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    pub fn windows(&self) -> u64 {
+        self.window
+    }
+
+    pub fn config(&self) -> &CouplingConfig {
+        &self.cfg
+    }
+
+    /// Is this a two-way coupled run (both sides and a non-empty interface)?
+    pub fn is_coupled(&self) -> bool {
+        self.map.is_some()
+    }
+
+    /// Probe names: the fluid's, then the structure's.
+    pub fn probe_names(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        for s in [&self.fluid, &self.structure].into_iter().flatten() {
+            v.extend(s.reply.probes.iter().cloned());
+        }
+        v
+    }
+
+    /// Latest probe values, in the order of [`Coupling::probe_names`].
+    pub fn probe_values(&self) -> Vec<f64> {
+        let mut v = Vec::new();
+        for s in [&self.fluid, &self.structure].into_iter().flatten() {
+            v.extend(s.probes.iter().copied());
+        }
+        v
+    }
+
+    /// Latest diagnostics of a side (e.g. the fluid's PPE iterations).
+    pub fn stats(&self, role: Role) -> &[(String, f64)] {
+        match role {
+            Role::Fluid => self.fluid.as_ref().map_or(&[], |s| &s.stats),
+            Role::Structure => self.structure.as_ref().map_or(&[], |s| &s.stats),
+        }
+    }
+
+    /// Accepted interface displacement on the structure nodes (3 per node).
+    pub fn interface_displacement(&self) -> &[f64] {
+        &self.d
+    }
+
+    /// The participant of a role, if the scene has it.
+    pub fn participant(&mut self, role: Role) -> Option<&mut dyn Participant> {
+        let side = match role {
+            Role::Fluid => self.fluid.as_mut(),
+            Role::Structure => self.structure.as_mut(),
+        };
+        side.map(|s| &mut *s.p as &mut dyn Participant)
+    }
+
+    /// The interface mesh a participant reported.
+    pub fn mesh(&self, role: Role) -> Option<&InterfaceMesh> {
+        match role {
+            Role::Fluid => self.fluid.as_ref().map(|s| &s.reply.mesh),
+            Role::Structure => self.structure.as_ref().map(|s| &s.reply.mesh),
+        }
+    }
+
+    /// The next window's length, given the time left to the next output.
+    pub fn next_dt(&self, to_output: f64) -> f64 {
+        if !self.is_coupled() {
+            return to_output;
+        }
+        let mut dt = self.cfg.dt.unwrap_or(f64::INFINITY);
+        if let Some(f) = &self.fluid {
+            dt = dt.min(f.dt_next);
+        }
+        if let Some(s) = &self.structure {
+            // Quantize to whole structure steps so the structure never refactorizes.
+            let ds = s.reply.dt_max;
+            if ds.is_finite() && ds > 0.0 && dt.is_finite() && self.cfg.dt.is_none() {
+                dt = (dt / ds).floor().max(1.0) * ds;
+            }
+        }
+        if !dt.is_finite() {
+            dt = to_output;
+        }
+        // Land exactly on the output time when close.
+        if dt >= to_output * (1.0 - 1e-9) || to_output - dt < 1e-3 * dt {
+            to_output
+        } else {
+            dt
+        }
+    }
+
+    fn advance_side(
+        side: &mut Side,
+        window: u64,
+        iteration: u32,
+        t: f64,
+        dt: f64,
+        fields: Vec<Field>,
+    ) -> Result<AdvanceReply, CouplingError> {
+        let req = Advance {
+            version: PROTOCOL_VERSION,
+            window,
+            iteration,
+            t,
+            dt,
+            fields,
+        };
+        let reply = side
+            .p
+            .advance(&req)
+            .map_err(side.err("advance", window, t))?;
+        if reply.probes.len() != side.probes.len() {
+            return Err(CouplingError::Reply {
+                role: side.role.as_str(),
+                window,
+                message: format!(
+                    "{} probe values for {} probes",
+                    reply.probes.len(),
+                    side.probes.len()
+                ),
+            });
+        }
+        side.probes.clone_from(&reply.probes);
+        side.stats.clone_from(&reply.stats);
+        if reply.dt_next.is_finite() && reply.dt_next > 0.0 {
+            side.dt_next = reply.dt_next;
+        }
+        Ok(reply)
+    }
+
+    /// Fluid with the wall at `(disp, vel)` on the nodes → nodal forces in `self.forces`.
+    fn fluid_pass(
+        &mut self,
+        iteration: u32,
+        dt: f64,
+        disp: &[f64],
+        vel: &[f64],
+    ) -> Result<(), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        let (Some(f), Some(map)) = (self.fluid.as_mut(), self.map.as_ref()) else {
+            return Ok(());
+        };
+        let mut pd = Vec::new();
+        let mut pv = Vec::new();
+        map.nodes_to_particles(disp, &mut pd)?;
+        map.nodes_to_particles(vel, &mut pv)?;
+        let reply = Self::advance_side(
+            f,
+            window,
+            iteration,
+            t,
+            dt,
+            vec![
+                Field::new("displacement", 3, pd),
+                Field::new("velocity", 3, pv),
+            ],
+        )?;
+        let p = field(&reply.fields, "pressure").ok_or_else(|| CouplingError::Reply {
+            role: "fluid",
+            window,
+            message: "advance reply has no `pressure` field".into(),
+        })?;
+        if p.values.iter().any(|v| !v.is_finite()) {
+            return Err(CouplingError::NonFinite {
+                role: "fluid",
+                window,
+                t,
+            });
+        }
+        let mesh = &f.reply.mesh;
+        pressure_forces(&p.values, &mesh.areas, &mesh.normals, &mut self.scratch)?;
+        map.particles_to_nodes(&self.scratch, &mut self.forces)?;
+        Ok(())
+    }
+
+    /// Structure with `self.forces` → (d, v) on the nodes.
+    fn structure_pass(
+        &mut self,
+        iteration: u32,
+        dt: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        let n = self.d.len();
+        let Some(s) = self.structure.as_mut() else {
+            return Ok((vec![0.0; n], vec![0.0; n]));
+        };
+        let fields = if self.map.is_some() {
+            vec![Field::new("force", 3, self.forces.clone())]
+        } else {
+            vec![]
+        };
+        let reply = Self::advance_side(s, window, iteration, t, dt, fields)?;
+        if self.map.is_none() {
+            return Ok((vec![0.0; n], vec![0.0; n]));
+        }
+        let get = |name: &str| -> Result<Vec<f64>, CouplingError> {
+            let f = field(&reply.fields, name).ok_or_else(|| CouplingError::Reply {
+                role: "structure",
+                window,
+                message: format!("advance reply has no `{name}` field"),
+            })?;
+            if f.values.len() != n {
+                return Err(CouplingError::Reply {
+                    role: "structure",
+                    window,
+                    message: format!("`{name}` has {} values for {n}", f.values.len()),
+                });
+            }
+            if f.values.iter().any(|v| !v.is_finite()) {
+                return Err(CouplingError::NonFinite {
+                    role: "structure",
+                    window,
+                    t,
+                });
+            }
+            Ok(f.values.clone())
+        };
+        Ok((get("displacement")?, get("velocity")?))
+    }
+
+    fn can_skip(&self) -> bool {
+        self.cfg.skip_dry
+            && self.quiescent
+            && self.window > 0
+            && self.forces.iter().all(|&f| f == 0.0)
+    }
+
+    /// Advance one window of length `dt`.
+    pub fn step(&mut self, dt: f64) -> Result<WindowReport, CouplingError> {
+        let window = self.window;
+        let t = self.t;
+        let mut report = WindowReport {
+            window,
+            t: t + dt,
+            dt,
+            iterations: 1,
+            residual: 0.0,
+            converged: true,
+            skipped_structure: false,
+        };
+        if !self.is_coupled() {
+            if let Some(f) = self.fluid.as_mut() {
+                Self::advance_side(f, window, 0, t, dt, vec![])?;
+            }
+            if let Some(s) = self.structure.as_mut() {
+                Self::advance_side(s, window, 0, t, dt, vec![])?;
+            }
+        } else {
+            match self.cfg.scheme {
+                SchemeKind::Explicit => self.explicit(dt, &mut report)?,
+                SchemeKind::Implicit => self.implicit(dt, &mut report)?,
+            }
+        }
+        self.total_iterations += u64::from(report.iterations);
+        self.max_iterations_seen = self.max_iterations_seen.max(report.iterations);
+        if report.skipped_structure {
+            self.skipped_windows += 1;
+        }
+        self.window += 1;
+        self.t = t + dt;
+        Ok(report)
+    }
+
+    fn predictor(&self, dt: f64) -> Vec<f64> {
+        self.d
+            .iter()
+            .zip(&self.v)
+            .map(|(d, v)| d + dt * v)
+            .collect()
+    }
+
+    fn accept(&mut self, d: Vec<f64>, v: Vec<f64>) {
+        if d.iter().chain(&v).any(|&x| x != 0.0) || self.forces.iter().any(|&f| f != 0.0) {
+            self.quiescent = false;
+        }
+        self.d = d;
+        self.v = v;
+    }
+
+    fn explicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
+        let disp = self.predictor(dt);
+        let vel = self.v.clone();
+        self.fluid_pass(0, dt, &disp, &vel)?;
+        if self.can_skip() {
+            report.skipped_structure = true;
+            return Ok(());
+        }
+        let (d, v) = self.structure_pass(0, dt)?;
+        self.accept(d, v);
+        Ok(())
+    }
+
+    fn checkpoint(&mut self, write: bool) -> Result<(), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        for side in [self.fluid.as_mut(), self.structure.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            let r = if write {
+                side.p
+                    .write_checkpoint()
+                    .map_err(side.err("write_checkpoint", window, t))
+            } else {
+                side.p
+                    .read_checkpoint()
+                    .map_err(side.err("read_checkpoint", window, t))
+            };
+            r?;
+        }
+        Ok(())
+    }
+
+    fn implicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
+        let n = self.d.len();
+        self.checkpoint(true)?;
+        self.accel.start_window();
+        // x = [d; v·dt]
+        let mut x: Vec<f64> = self.predictor(dt);
+        x.extend(self.v.iter().map(|v| v * dt));
+        let mut k: u32 = 0;
+        loop {
+            if k > 0 {
+                self.checkpoint(false)?;
+            }
+            let disp = x[..n].to_vec();
+            let vel: Vec<f64> = x[n..].iter().map(|v| v / dt).collect();
+            self.fluid_pass(k, dt, &disp, &vel)?;
+            if k == 0 && self.can_skip() {
+                report.skipped_structure = true;
+                report.iterations = 1;
+                self.accel.end_window();
+                return Ok(());
+            }
+            let (d, v) = self.structure_pass(k, dt)?;
+            let mut xt = d.clone();
+            xt.extend(v.iter().map(|v| v * dt));
+            let r: Vec<f64> = xt.iter().zip(&x).map(|(a, b)| a - b).collect();
+            let rn = norm(&r);
+            let xn = norm(&xt);
+            let rel = if xn > 0.0 { rn / xn } else { 0.0 };
+            k += 1;
+            let converged = rel < self.cfg.tolerance || rn <= self.cfg.abs_tolerance;
+            if k >= self.cfg.min_iterations && converged {
+                report.iterations = k;
+                report.residual = rel;
+                self.accel.end_window();
+                self.accept(d, v);
+                return Ok(());
+            }
+            if k >= self.cfg.max_iterations {
+                report.iterations = k;
+                report.residual = rel;
+                report.converged = false;
+                self.unconverged_windows += 1;
+                if self.cfg.on_max_iterations == OnMaxIterations::Fail {
+                    return Err(CouplingError::MaxIterations {
+                        window: self.window,
+                        t: self.t,
+                        iterations: k,
+                        residual: rel,
+                    });
+                }
+                tracing::warn!(
+                    window = self.window,
+                    residual = rel,
+                    "coupling reached max_iterations; window accepted"
+                );
+                self.accel.end_window();
+                self.accept(d, v);
+                return Ok(());
+            }
+            x = self.accel.next(&x, &xt);
+        }
+    }
+
+    /// Tell every participant the run is over; returns their summary entries.
+    pub fn finalize(&mut self) -> Result<Vec<(String, f64)>, CouplingError> {
+        let (window, t) = (self.window, self.t);
+        let mut out = Vec::new();
+        for side in [self.fluid.as_mut(), self.structure.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            let r = side.p.finalize().map_err(side.err("finalize", window, t))?;
+            let prefix = side.role.as_str();
+            out.extend(
+                r.summary
+                    .into_iter()
+                    .map(|(k, v)| (format!("{prefix}_{k}"), v)),
+            );
+        }
+        Ok(out)
+    }
+}

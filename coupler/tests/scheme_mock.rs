@@ -1,0 +1,339 @@
+//! The coupling schemes on participants with known answers.
+//!
+//! Structure: one undamped or damped single-degree-of-freedom oscillator per
+//! interface node along z (m ẍ + c ẋ + k x = F_z), integrated with the
+//! average-acceleration Newmark rule (eqs. 9–16 with β = 1/4, γ = 1/2).
+//! Fluid: a uniform pressure `p0` plus an added-mass pressure
+//! `−μ a_wall` on every interface particle, where `a_wall` is the wall
+//! acceleration over the window implied by the velocity it is given. This is
+//! the model problem of the added-mass instability (Causin, Gerbeau & Nobile
+//! 2005): the explicit staggered scheme diverges once the added mass exceeds
+//! the structure mass, the implicit one converges.
+
+use coupler::config::{AccelerationKind, CouplingConfig, SchemeKind};
+use coupler::scheme::{Coupling, CouplingError};
+use proto::*;
+
+struct Oscillators {
+    nodes: Vec<[f64; 3]>,
+    m: f64,
+    c: f64,
+    k: f64,
+    // state: x, v, a per node
+    s: Vec<[f64; 3]>,
+    ck: Vec<[f64; 3]>,
+}
+
+impl Participant for Oscillators {
+    fn hello(&mut self) -> HelloReply {
+        HelloReply {
+            version: PROTOCOL_VERSION,
+            role: Role::Structure,
+            name: "oscillators".into(),
+            capabilities: vec![],
+        }
+    }
+    fn configure(&mut self, _: &Configure) -> Result<ConfigureReply, ParticipantError> {
+        let n = self.nodes.len();
+        Ok(ConfigureReply {
+            version: PROTOCOL_VERSION,
+            mesh: InterfaceMesh {
+                points: self.nodes.clone(),
+                normals: vec![[0.0, 0.0, 1.0]; n],
+                areas: vec![0.0; n],
+            },
+            probes: vec!["x0".into()],
+            dt_max: f64::INFINITY,
+        })
+    }
+    fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.ck = self.s.clone();
+        Ok(())
+    }
+    fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.s = self.ck.clone();
+        Ok(())
+    }
+    fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        let f = field(&req.fields, "force").ok_or_else(|| ParticipantError::config("no force"))?;
+        let dt = req.dt;
+        let (b, g) = (0.25, 0.5);
+        let a0 = 1.0 / (b * dt * dt);
+        let a1 = g / (b * dt);
+        let a2 = 1.0 / (b * dt);
+        let a3 = 1.0 / (2.0 * b) - 1.0;
+        let a4 = g / b - 1.0;
+        let a5 = dt / 2.0 * (g / b - 2.0);
+        let (a6, a7) = (dt * (1.0 - g), g * dt);
+        let kbar = self.k + a0 * self.m + a1 * self.c;
+        let mut disp = Vec::new();
+        let mut vel = Vec::new();
+        for (i, st) in self.s.iter_mut().enumerate() {
+            let [y, yd, ydd] = *st;
+            let fb = f.values[3 * i + 2]
+                + self.m * (a0 * y + a2 * yd + a3 * ydd)
+                + self.c * (a1 * y + a4 * yd + a5 * ydd);
+            let yn = fb / kbar;
+            let ydd_n = a0 * (yn - y) - a2 * yd - a3 * ydd;
+            let yd_n = yd + a6 * ydd + a7 * ydd_n;
+            *st = [yn, yd_n, ydd_n];
+            disp.extend_from_slice(&[0.0, 0.0, yn]);
+            vel.extend_from_slice(&[0.0, 0.0, yd_n]);
+        }
+        Ok(AdvanceReply {
+            version: PROTOCOL_VERSION,
+            fields: vec![
+                Field::new("displacement", 3, disp),
+                Field::new("velocity", 3, vel),
+            ],
+            dt_next: f64::INFINITY,
+            probes: vec![self.s[0][0]],
+            substeps: 1,
+            stats: vec![],
+        })
+    }
+    fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
+        Ok(Snapshot::default())
+    }
+    fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
+        Ok(vec![])
+    }
+    fn load_state(&mut self, _: &[u8]) -> Result<(), ParticipantError> {
+        Ok(())
+    }
+    fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        Ok(FinalizeReply::default())
+    }
+}
+
+struct AddedMassFluid {
+    points: Vec<[f64; 3]>,
+    area: f64,
+    p0: f64,
+    mu: f64,
+    v_start: Vec<f64>,
+    v_ck: Vec<f64>,
+    v_end: Vec<f64>,
+}
+
+impl Participant for AddedMassFluid {
+    fn hello(&mut self) -> HelloReply {
+        HelloReply {
+            version: PROTOCOL_VERSION,
+            role: Role::Fluid,
+            name: "added-mass".into(),
+            capabilities: vec![],
+        }
+    }
+    fn configure(&mut self, _: &Configure) -> Result<ConfigureReply, ParticipantError> {
+        let n = self.points.len();
+        Ok(ConfigureReply {
+            version: PROTOCOL_VERSION,
+            mesh: InterfaceMesh {
+                points: self.points.clone(),
+                // The fluid is on the −z side: its normal points to −z, so a
+                // positive pressure pushes the wall towards +z.
+                normals: vec![[0.0, 0.0, -1.0]; n],
+                areas: vec![self.area; n],
+            },
+            probes: vec![],
+            dt_max: 1e-3,
+        })
+    }
+    fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.v_ck = self.v_start.clone();
+        Ok(())
+    }
+    fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.v_start = self.v_ck.clone();
+        Ok(())
+    }
+    fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        let v = field(&req.fields, "velocity").ok_or_else(|| ParticipantError::config("no v"))?;
+        let p: Vec<f64> = (0..self.points.len())
+            .map(|i| {
+                let a = (v.values[3 * i + 2] - self.v_start[i]) / req.dt;
+                self.p0 - self.mu * a
+            })
+            .collect();
+        self.v_end = (0..self.points.len())
+            .map(|i| v.values[3 * i + 2])
+            .collect();
+        // The window is accepted by the coupler; the next advance starts from here.
+        self.v_start = self.v_end.clone();
+        Ok(AdvanceReply {
+            version: PROTOCOL_VERSION,
+            fields: vec![Field::new("pressure", 1, p)],
+            dt_next: 1e-3,
+            probes: vec![],
+            substeps: 1,
+            stats: vec![],
+        })
+    }
+    fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
+        Ok(Snapshot::default())
+    }
+    fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
+        Ok(vec![])
+    }
+    fn load_state(&mut self, _: &[u8]) -> Result<(), ParticipantError> {
+        Ok(())
+    }
+    fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        Ok(FinalizeReply::default())
+    }
+}
+
+/// A 1 m × 1 m wall: particles every 0.05 m (cell centres), nodes every 0.2 m.
+fn build(mu: f64, c: f64, cfg: CouplingConfig) -> Result<(Coupling, f64, usize), CouplingError> {
+    let mut particles = Vec::new();
+    for i in 0..20 {
+        for j in 0..20 {
+            particles.push([(i as f64 + 0.5) * 0.05, (j as f64 + 0.5) * 0.05, 0.0]);
+        }
+    }
+    let mut nodes = Vec::new();
+    for i in 0..=5 {
+        for j in 0..=5 {
+            nodes.push([i as f64 * 0.2, j as f64 * 0.2, 0.0]);
+        }
+    }
+    let n = nodes.len();
+    let k = 1.0e4;
+    let fluid = AddedMassFluid {
+        v_start: vec![0.0; particles.len()],
+        v_ck: vec![0.0; particles.len()],
+        v_end: vec![],
+        points: particles,
+        area: 0.05 * 0.05,
+        p0: 1000.0,
+        mu,
+    };
+    let structure = Oscillators {
+        s: vec![[0.0; 3]; n],
+        ck: vec![],
+        nodes,
+        m: 1.0,
+        c,
+        k,
+    };
+    let c = Coupling::new(Some(Box::new(fluid)), Some(Box::new(structure)), "", 1, cfg)?;
+    Ok((c, k, n))
+}
+
+fn cfg(scheme: SchemeKind, acc: AccelerationKind) -> CouplingConfig {
+    CouplingConfig {
+        scheme,
+        acceleration: acc,
+        dt: Some(1e-3),
+        tolerance: 1e-8,
+        max_iterations: 100,
+        relaxation: 0.1,
+        ..CouplingConfig::default()
+    }
+}
+
+/// Known answer: with damping the walls settle to k x_n = F_n, so
+/// Σ k x_n equals the total pressure force p0 × 1 m² = 1000 N (the mapping
+/// is conservative), for explicit and implicit alike at low added mass.
+#[test]
+fn both_schemes_reach_the_static_load() {
+    for scheme in [SchemeKind::Explicit, SchemeKind::Implicit] {
+        let (mut c, k, _) = build(0.0, 200.0, cfg(scheme, AccelerationKind::IqnIls)).unwrap();
+        for _ in 0..2000 {
+            c.step(1e-3).unwrap();
+        }
+        let total: f64 = c
+            .interface_displacement()
+            .iter()
+            .skip(2)
+            .step_by(3)
+            .map(|x| k * x)
+            .sum();
+        assert!((total - 1000.0).abs() < 1e-3, "{scheme:?}: Σ k x = {total}");
+    }
+}
+
+/// Added-mass stress test: node masses are 1 kg while each node carries
+/// about 0.04 m² of wall with μ = 500 kg/m² → added mass 20 kg per node.
+/// Explicit must blow up; implicit must converge with each acceleration,
+/// IQN-ILS in the fewest iterations.
+#[test]
+fn added_mass_explicit_diverges_implicit_converges() {
+    let (mut c, _, _) = build(
+        500.0,
+        0.0,
+        cfg(SchemeKind::Explicit, AccelerationKind::Constant),
+    )
+    .unwrap();
+    let mut blew_up = false;
+    for _ in 0..200 {
+        match c.step(1e-3) {
+            Ok(_) => {
+                let m = c
+                    .interface_displacement()
+                    .iter()
+                    .fold(0.0f64, |a, b| a.max(b.abs()));
+                if !m.is_finite() || m > 1e3 {
+                    blew_up = true;
+                    break;
+                }
+            }
+            Err(CouplingError::NonFinite { .. }) => {
+                blew_up = true;
+                break;
+            }
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert!(
+        blew_up,
+        "explicit scheme should diverge at added-mass ratio 20"
+    );
+
+    let mut iters = Vec::new();
+    for acc in [
+        AccelerationKind::Constant,
+        AccelerationKind::Aitken,
+        AccelerationKind::IqnIls,
+    ] {
+        let mut conf = cfg(SchemeKind::Implicit, acc);
+        conf.relaxation = 0.04;
+        conf.max_iterations = 500;
+        let (mut c, _, _) = build(500.0, 0.0, conf).unwrap();
+        let mut total = 0;
+        for _ in 0..50 {
+            let r = c.step(1e-3).unwrap();
+            assert!(r.converged);
+            total += r.iterations;
+        }
+        let x = c.interface_displacement();
+        assert!(x.iter().all(|v| v.is_finite() && v.abs() < 1.0));
+        iters.push(total as f64 / 50.0);
+    }
+    eprintln!("mean iterations per window (constant, Aitken, IQN-ILS): {iters:?}");
+    assert!(
+        iters[2] < iters[1] && iters[1] < iters[0],
+        "mean iterations {iters:?}"
+    );
+}
+
+#[test]
+fn max_iterations_is_a_clear_error() {
+    let mut conf = cfg(SchemeKind::Implicit, AccelerationKind::Constant);
+    conf.relaxation = 1.0;
+    conf.max_iterations = 5;
+    let (mut c, _, _) = build(500.0, 0.0, conf).unwrap();
+    let e = c.step(1e-3).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CouplingError::MaxIterations {
+                window: 0,
+                iterations: 5,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
