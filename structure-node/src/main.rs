@@ -1,0 +1,148 @@
+//! `structure-node`: run a structure-only scene (`solve`) or print its lowest
+//! natural frequencies (`modes`). The Zenoh `serve` command is added with the
+//! bus glue (a further variant of [`Command`]).
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use scene::output::{write_summary, ProbeWriter};
+use scene::vtk::{write_vtp, PointData, PvdSeries};
+use scene::SceneDoc;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use structure_node::modal::lowest_modes;
+use structure_node::Solver;
+
+#[derive(Parser)]
+#[command(name = "structure-node", version, about = "Kirchhoff plate / Euler-Bernoulli beam FEM with Newmark-beta")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a structure-only scene: writes DIR/probes.csv, DIR/summary.json and a VTK series.
+    Solve {
+        /// Scene TOML file.
+        scene: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a scene key by dotted path, e.g. structure.elements=[40,40].
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+    /// Print the lowest N natural frequencies (Hz) as a JSON array.
+    Modes {
+        scene: PathBuf,
+        #[arg(long, default_value_t = 6)]
+        count: usize,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Solve { scene, out, sets } => solve(&scene, &out, &sets),
+        Command::Modes { scene, count, sets } => modes(&scene, count, &sets),
+    }
+}
+
+fn modes(path: &Path, count: usize, sets: &[String]) -> Result<()> {
+    let doc = SceneDoc::load(path, sets)?;
+    let (solver, _) = Solver::from_doc(&doc)?;
+    let m = lowest_modes(&solver.model, count)?;
+    println!("{}", serde_json::to_string(&m.hz())?);
+    Ok(())
+}
+
+fn write_snapshot(series: &mut PvdSeries, solver: &Solver) -> Result<()> {
+    let m = &solver.model;
+    let y = &solver.state.y;
+    let to3 = |v: Vec<f64>| -> Vec<[f64; 3]> {
+        v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    };
+    let disp = to3(m.nodal_vectors(y));
+    let vel = to3(m.nodal_vectors(&solver.state.v));
+    let vm = m.nodal_von_mises(y);
+    let w = m.nodal_w(y);
+    let path = series.next_path();
+    write_vtp(
+        &path,
+        &m.nodes,
+        &m.quads(),
+        &[
+            PointData::Vector("displacement", &disp),
+            PointData::Vector("velocity", &vel),
+            PointData::Scalar("deflection", &w),
+            PointData::Scalar("von_mises", &vm),
+        ],
+    )
+    .with_context(|| format!("writing {}", path.display()))?;
+    series.push(solver.state.t)?;
+    Ok(())
+}
+
+fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
+    let start = Instant::now();
+    let doc = SceneDoc::load(path, sets)?;
+    let (mut solver, scene) = Solver::from_doc(&doc)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut probes = ProbeWriter::create(out, solver.probe_names())
+        .with_context(|| format!("creating {}/probes.csv", out.display()))?;
+    let mut series = if scene.run.vtk {
+        Some(PvdSeries::new(out, "plate"))
+    } else {
+        None
+    };
+    let dt = solver.dt;
+    let end = scene.run.end_time;
+    let steps = (end / dt * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+    let every = (scene.run.output_interval / dt).round().max(1.0) as u64;
+    probes.push(0.0, &solver.probe_values())?;
+    if let Some(s) = series.as_mut() {
+        write_snapshot(s, &solver)?;
+    }
+    let mut status = "ok".to_string();
+    let mut error = None;
+    let mut done = 0u64;
+    for k in 1..=steps {
+        // The last step lands exactly on end_time.
+        let h = if k == steps { end - solver.state.t } else { dt };
+        let h = if h > 0.0 { h } else { dt };
+        if let Err(e) = solver.step(h) {
+            status = "failed".into();
+            error = Some(e.to_string());
+            break;
+        }
+        done = k;
+        if k % every == 0 || k == steps {
+            let t = solver.state.t;
+            probes.push(t, &solver.probe_values())?;
+            if let Some(s) = series.as_mut() {
+                write_snapshot(s, &solver)?;
+            }
+        }
+    }
+    let summary = serde_json::json!({
+        "status": status,
+        "error": error,
+        "name": scene.run.name,
+        "wall_time_s": start.elapsed().as_secs_f64(),
+        "steps": done,
+        "dofs": solver.model.nfree,
+        "t_end": solver.state.t,
+        "dt": dt,
+        "factorizations": solver.newmark.factorizations,
+        "kinetic_energy": solver.kinetic_energy(),
+        "strain_energy": solver.strain_energy(),
+        "probes": probes.stats_json(),
+    });
+    write_summary(out, &summary)?;
+    if let Some(e) = error {
+        bail!("run failed after {done} steps: {e}");
+    }
+    Ok(())
+}

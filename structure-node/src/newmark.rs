@@ -1,0 +1,258 @@
+//! Newmark-β time integration of M ÿ + C ẏ + K y = F(t) (paper eqs. 7–16)
+//! with Rayleigh damping C = α1 M + α2 K (eq. 8).
+//!
+//! The effective stiffness K̄ = K + a0 M + a1 C (eq. 12) is factorized once
+//! with faer's sparse Cholesky (the symbolic analysis is done once per model)
+//! and reused for every step; it is refactorized only when dt changes.
+//! The state ([`State`]) is kept apart from this scratch, so a checkpoint is
+//! a copy of the state.
+
+use crate::model::{sym_matvec, Model};
+use crate::StructureError;
+use faer::linalg::solvers::SolveCore;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::SparseColMatRef;
+use faer::{Conj, MatMut, Side};
+use serde::{Deserialize, Serialize};
+
+/// The dynamic state over the free DOFs: displacement y, velocity ẏ,
+/// acceleration ÿ at time t.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    pub t: f64,
+    pub y: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+}
+
+impl State {
+    pub fn zeros(n: usize) -> Self {
+        Self {
+            t: 0.0,
+            y: vec![0.0; n],
+            v: vec![0.0; n],
+            a: vec![0.0; n],
+        }
+    }
+}
+
+/// Newmark parameters and Rayleigh coefficients.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NewmarkParams {
+    pub beta: f64,
+    pub gamma: f64,
+    pub alpha1: f64,
+    pub alpha2: f64,
+}
+
+impl Default for NewmarkParams {
+    fn default() -> Self {
+        Self {
+            beta: 0.25,
+            gamma: 0.5,
+            alpha1: 0.0,
+            alpha2: 0.0,
+        }
+    }
+}
+
+/// Integration constants a0..a7 (eq. 14).
+#[derive(Clone, Copy, Debug)]
+struct Coef {
+    a: [f64; 8],
+}
+
+fn coef(p: &NewmarkParams, dt: f64) -> Coef {
+    let (b, g) = (p.beta, p.gamma);
+    Coef {
+        a: [
+            1.0 / (b * dt * dt),
+            g / (b * dt),
+            1.0 / (b * dt),
+            1.0 / (2.0 * b) - 1.0,
+            g / b - 1.0,
+            dt / 2.0 * (g / b - 2.0),
+            dt * (1.0 - g),
+            g * dt,
+        ],
+    }
+}
+
+/// Cholesky factorization of a sparse SPD matrix on the model pattern.
+pub fn factorize(
+    symbolic: &SymbolicLlt<usize>,
+    model: &Model,
+    val: &[f64],
+) -> Result<Llt<usize, f64>, StructureError> {
+    let mat = SparseColMatRef::new(model.pattern.as_ref(), val);
+    Llt::try_new_with_symbolic(symbolic.clone(), mat, Side::Lower).map_err(|e| {
+        StructureError::Singular(format!(
+            "sparse Cholesky failed ({e:?}): the matrix is not positive definite (is the structure supported?)"
+        ))
+    })
+}
+
+/// Solve in place with a factorization.
+pub fn solve_in_place(llt: &Llt<usize, f64>, x: &mut [f64]) {
+    let n = x.len();
+    let mat = MatMut::from_column_major_slice_mut(x, n, 1);
+    llt.solve_in_place_with_conj(Conj::No, mat);
+}
+
+/// The Newmark solver: parameters, factorization and work vectors (no state).
+pub struct Newmark {
+    pub params: NewmarkParams,
+    symbolic: SymbolicLlt<usize>,
+    factored_dt: Option<f64>,
+    llt: Option<Llt<usize, f64>>,
+    keff: Vec<f64>,
+    // work vectors
+    p: Vec<f64>,
+    q: Vec<f64>,
+    tmp: Vec<f64>,
+    rhs: Vec<f64>,
+    /// Number of numeric factorizations done (diagnostics).
+    pub factorizations: usize,
+}
+
+impl Newmark {
+    pub fn new(model: &Model, params: NewmarkParams) -> Result<Self, StructureError> {
+        let symbolic = SymbolicLlt::try_new(model.pattern.as_ref(), Side::Lower)
+            .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))?;
+        let n = model.nfree;
+        Ok(Self {
+            params,
+            symbolic,
+            factored_dt: None,
+            llt: None,
+            keff: vec![0.0; model.k.len()],
+            p: vec![0.0; n],
+            q: vec![0.0; n],
+            tmp: vec![0.0; n],
+            rhs: vec![0.0; n],
+            factorizations: 0,
+        })
+    }
+
+    /// The symbolic factorization (shared with modal analysis).
+    pub fn symbolic(&self) -> &SymbolicLlt<usize> {
+        &self.symbolic
+    }
+
+    /// Factorize K̄ for `dt` (eq. 12) unless it already is.
+    pub fn prepare(&mut self, model: &Model, dt: f64) -> Result<(), StructureError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(StructureError::Input(format!(
+                "time step must be positive, got {dt}"
+            )));
+        }
+        if self.factored_dt == Some(dt) && self.llt.is_some() {
+            return Ok(());
+        }
+        let c = coef(&self.params, dt);
+        let (a0, a1) = (c.a[0], c.a[1]);
+        let (al1, al2) = (self.params.alpha1, self.params.alpha2);
+        // K̄ = K + a0 M + a1 (α1 M + α2 K) = (1 + a1 α2) K + (a0 + a1 α1) M.
+        let ck = 1.0 + a1 * al2;
+        let cm = a0 + a1 * al1;
+        for ((o, k), m) in self.keff.iter_mut().zip(&model.k).zip(&model.m) {
+            *o = ck * k + cm * m;
+        }
+        self.llt = Some(factorize(&self.symbolic, model, &self.keff)?);
+        self.factored_dt = Some(dt);
+        self.factorizations += 1;
+        Ok(())
+    }
+
+    /// Initial acceleration from M ÿ0 = F0 − C ẏ0 − K y0.
+    pub fn initial_acceleration(
+        &mut self,
+        model: &Model,
+        state: &mut State,
+        f0: &[f64],
+    ) -> Result<(), StructureError> {
+        let n = model.nfree;
+        let mut rhs = f0.to_vec();
+        let mut t = vec![0.0; n];
+        model.k_mul(&state.y, &mut t);
+        rhs.iter_mut().zip(&t).for_each(|(r, x)| *r -= x);
+        let (al1, al2) = (self.params.alpha1, self.params.alpha2);
+        if al1 != 0.0 || al2 != 0.0 {
+            model.m_mul(&state.v, &mut t);
+            rhs.iter_mut().zip(&t).for_each(|(r, x)| *r -= al1 * x);
+            model.k_mul(&state.v, &mut t);
+            rhs.iter_mut().zip(&t).for_each(|(r, x)| *r -= al2 * x);
+        }
+        if rhs.iter().all(|&x| x == 0.0) {
+            state.a.iter_mut().for_each(|x| *x = 0.0);
+            return Ok(());
+        }
+        let llt = factorize(&self.symbolic, model, &model.m)?;
+        solve_in_place(&llt, &mut rhs);
+        state.a = rhs;
+        Ok(())
+    }
+
+    /// One step from `state` (time t) to t + dt with the external force
+    /// vector `f_next` = F(t + dt) over the free DOFs (eqs. 11–16).
+    pub fn step(
+        &mut self,
+        model: &Model,
+        state: &mut State,
+        f_next: &[f64],
+        dt: f64,
+    ) -> Result<(), StructureError> {
+        self.prepare(model, dt)?;
+        let c = coef(&self.params, dt).a;
+        let (al1, al2) = (self.params.alpha1, self.params.alpha2);
+        let n = model.nfree;
+        // p = a0 y + a2 v + a3 a (the M term of eq. 13), q = a1 y + a4 v + a5 a (the C term).
+        for i in 0..n {
+            let (y, v, a) = (state.y[i], state.v[i], state.a[i]);
+            self.p[i] = c[0] * y + c[2] * v + c[3] * a + al1 * (c[1] * y + c[4] * v + c[5] * a);
+            self.q[i] = c[1] * y + c[4] * v + c[5] * a;
+        }
+        // rhs = F + M (p + α1 q) + α2 K q
+        sym_matvec(&model.pattern, &model.m, &self.p, &mut self.rhs);
+        for (r, f) in self.rhs.iter_mut().zip(f_next) {
+            *r += f;
+        }
+        if al2 != 0.0 {
+            sym_matvec(&model.pattern, &model.k, &self.q, &mut self.tmp);
+            for (r, t) in self.rhs.iter_mut().zip(&self.tmp) {
+                *r += al2 * t;
+            }
+        }
+        let llt = self
+            .llt
+            .as_ref()
+            .ok_or_else(|| StructureError::Numerical("no factorization".into()))?;
+        solve_in_place(llt, &mut self.rhs);
+        // eqs. 15–16
+        for i in 0..n {
+            let y_new = self.rhs[i];
+            let a_new = c[0] * (y_new - state.y[i]) - c[2] * state.v[i] - c[3] * state.a[i];
+            state.v[i] += c[6] * state.a[i] + c[7] * a_new;
+            state.a[i] = a_new;
+            state.y[i] = y_new;
+        }
+        state.t += dt;
+        if !state.y.iter().all(|x| x.is_finite()) {
+            return Err(StructureError::Numerical(format!(
+                "displacement is not finite at t = {}",
+                state.t
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Static solution K y = F.
+pub fn solve_static(model: &Model, f: &[f64]) -> Result<Vec<f64>, StructureError> {
+    let symbolic = SymbolicLlt::try_new(model.pattern.as_ref(), Side::Lower)
+        .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))?;
+    let llt = factorize(&symbolic, model, &model.k)?;
+    let mut y = f.to_vec();
+    solve_in_place(&llt, &mut y);
+    Ok(y)
+}
