@@ -1,1 +1,65 @@
-fn main() {}
+//! 60×60-element clamped plate (BFS, 4 DOF per node): one Newmark step after
+//! factorization, the numeric factorization of K̄, and symbolic + numeric.
+//! Targets (issue 2): ≤ 1 ms per step, ≤ 200 ms to factorize.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use faer::sparse::linalg::solvers::SymbolicLlt;
+use faer::Side;
+use scene::SceneDoc;
+use std::hint::black_box;
+use structure_node::config::parse_scene;
+use structure_node::model::Model;
+use structure_node::newmark::{factorize, Newmark, NewmarkParams, State};
+
+const SCENE: &str = r#"
+[run]
+name = "bench"
+end_time = 1.0
+output_interval = 0.1
+[structure]
+kind = "plate"
+size = [2.0, 2.0]
+elements = [60, 60]
+thickness = 0.001
+density = 1800.0
+youngs_modulus = 40.0e9
+poisson_ratio = 0.3
+dt = 1.0e-3
+edges = { u_min = "clamped", u_max = "clamped", v_min = "clamped", v_max = "clamped" }
+"#;
+
+fn model() -> Model {
+    let doc = SceneDoc::from_text("bench.toml", SCENE, &[]).expect("scene");
+    let (s, frame) = parse_scene(&doc).expect("valid scene");
+    Model::new(&s.structure, frame).expect("model")
+}
+
+fn bench(c: &mut Criterion) {
+    let m = model();
+    eprintln!("60x60 clamped plate: {} free DOFs, nnz(K) = {}", m.nfree, m.k.len());
+    let mut nm = Newmark::new(&m, NewmarkParams::default()).expect("newmark");
+    nm.prepare(&m, 1e-3).expect("factorize");
+    let mut st = State::zeros(m.nfree);
+    let f = m.point_vector([1.0, 1.0, 0.0], 10.0);
+    let mut g = c.benchmark_group("plate60");
+    g.sample_size(50);
+    g.bench_function("newmark_step", |b| {
+        b.iter(|| nm.step(&m, &mut st, black_box(&f), 1e-3).expect("step"))
+    });
+    let symbolic = SymbolicLlt::try_new(m.pattern.as_ref(), Side::Lower).expect("symbolic");
+    g.sample_size(20);
+    g.bench_function("factorize_numeric", |b| {
+        b.iter(|| factorize(&symbolic, &m, black_box(&m.k)).expect("llt"))
+    });
+    g.bench_function("factorize_symbolic_and_numeric", |b| {
+        b.iter(|| {
+            let s = SymbolicLlt::try_new(m.pattern.as_ref(), Side::Lower).expect("symbolic");
+            factorize(&s, &m, black_box(&m.k)).expect("llt")
+        })
+    });
+    g.bench_function("assemble", |b| b.iter(model));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
