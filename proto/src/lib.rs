@@ -9,8 +9,14 @@
 //! [`write_checkpoint`] → `advance`* with `read_checkpoint` between
 //! iterations) → `finalize`.
 
+pub mod codec;
+pub mod keys;
 pub mod messages;
 
+#[cfg(feature = "bus")]
+pub mod bus;
+
+pub use keys::{alive_key, verb_key, Verb};
 pub use messages::*;
 
 /// Version of the protocol spoken by this crate. A peer with another version

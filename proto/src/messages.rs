@@ -19,6 +19,12 @@ impl Role {
     }
 }
 
+impl std::fmt::Display for Role {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// Kind of error carried in an error reply.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
@@ -33,6 +39,95 @@ pub enum ErrorKind {
     State,
     /// Anything else inside the participant.
     Internal,
+    /// Client side only, never sent by a participant: the call got no reply
+    /// within its timeout (the node may be hung).
+    Timeout,
+    /// Client side only, never sent by a participant: the node is gone (its
+    /// liveliness token dropped), or no node answers on the key.
+    Unavailable,
+}
+
+impl ErrorKind {
+    /// The wire name (`"config"`, `"numerical"`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ErrorKind::Config => "config",
+            ErrorKind::Numerical => "numerical",
+            ErrorKind::Protocol => "protocol",
+            ErrorKind::State => "state",
+            ErrorKind::Internal => "internal",
+            ErrorKind::Timeout => "timeout",
+            ErrorKind::Unavailable => "unavailable",
+        }
+    }
+
+    /// Parse a wire name; unknown names (from a newer or foreign peer) map
+    /// to [`ErrorKind::Internal`].
+    pub fn from_wire(name: &str) -> ErrorKind {
+        match name {
+            "config" => ErrorKind::Config,
+            "numerical" => ErrorKind::Numerical,
+            "protocol" => ErrorKind::Protocol,
+            "state" => ErrorKind::State,
+            "timeout" => ErrorKind::Timeout,
+            "unavailable" => ErrorKind::Unavailable,
+            _ => ErrorKind::Internal,
+        }
+    }
+}
+
+/// A body that carries the protocol version (every request and reply does).
+pub trait Versioned {
+    fn version(&self) -> u32;
+}
+
+macro_rules! versioned {
+    ($($t:ty),*) => {
+        $(impl Versioned for $t {
+            fn version(&self) -> u32 {
+                self.version
+            }
+        })*
+    };
+}
+
+versioned!(
+    Hello,
+    HelloReply,
+    Configure,
+    ConfigureReply,
+    Advance,
+    AdvanceReply,
+    Snapshot,
+    FinalizeReply,
+    Empty,
+    StateBlob
+);
+
+/// Body of a request or reply that carries nothing but the version:
+/// requests of `write_checkpoint`, `read_checkpoint`, `snapshot`,
+/// `save_state` and `finalize`; replies of `write_checkpoint`,
+/// `read_checkpoint` and `load_state`.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct Empty {
+    pub version: u32,
+}
+
+impl Default for Empty {
+    fn default() -> Self {
+        Empty {
+            version: crate::PROTOCOL_VERSION,
+        }
+    }
+}
+
+/// An opaque participant state: reply of `save_state`, request of
+/// `load_state`. On the wire `state` is a MessagePack `bin`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub struct StateBlob {
+    pub version: u32,
+    #[serde(with = "serde_bytes")]
+    pub state: Vec<u8>,
 }
 
 /// `hello` request.

@@ -1,0 +1,312 @@
+//! MessagePack codec and the reply envelope.
+//!
+//! Requests are the bare message body (a MessagePack map with named fields,
+//! written by `rmp_serde::to_vec_named`). Every reply is an envelope map:
+//!
+//! - success: `{"ok": true, "body": <reply body>}`
+//! - failure: `{"ok": false, "error": {"version": u32, "kind": str, "message": str}}`
+//!
+//! Decoding never panics: a body that is not MessagePack, lacks a field, or
+//! carries another protocol version gives an error naming what is wrong.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::{ErrorKind, ParticipantError, Versioned, PROTOCOL_VERSION};
+
+/// Encoding or decoding failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CodecError {
+    #[error("cannot encode {what}: {message}")]
+    Encode { what: &'static str, message: String },
+    #[error("cannot decode {what}: {message}")]
+    Decode { what: String, message: String },
+}
+
+/// Encode a message as a MessagePack map with named fields.
+pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, CodecError> {
+    rmp_serde::to_vec_named(msg).map_err(|e| CodecError::Encode {
+        what: std::any::type_name::<T>(),
+        message: e.to_string(),
+    })
+}
+
+/// Decode a MessagePack body.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, CodecError> {
+    rmp_serde::from_slice(bytes).map_err(|e| CodecError::Decode {
+        what: std::any::type_name::<T>()
+            .rsplit("::")
+            .next()
+            .unwrap_or("message")
+            .to_string(),
+        message: e.to_string(),
+    })
+}
+
+/// The error body of a failed reply.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct ErrorBody {
+    /// Protocol version of the side that writes the error.
+    pub version: u32,
+    pub kind: ErrorKind,
+    pub message: String,
+}
+
+impl From<&ParticipantError> for ErrorBody {
+    fn from(e: &ParticipantError) -> Self {
+        ErrorBody {
+            version: PROTOCOL_VERSION,
+            kind: e.kind,
+            message: e.message.clone(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct OkEnvelope<'a, T> {
+    ok: bool,
+    body: &'a T,
+}
+
+#[derive(Serialize)]
+struct ErrEnvelope<'a> {
+    ok: bool,
+    error: &'a ErrorBody,
+}
+
+/// The error body as read from the wire: lenient, so that a foreign peer's
+/// unknown error kind or a missing version still yields its message.
+#[derive(Deserialize)]
+struct WireError {
+    #[serde(default)]
+    version: Option<u32>,
+    #[serde(default)]
+    kind: Option<String>,
+    #[serde(default)]
+    message: Option<String>,
+}
+
+#[derive(Deserialize)]
+struct WireEnvelope<T> {
+    ok: bool,
+    #[serde(default = "none")]
+    body: Option<T>,
+    #[serde(default)]
+    error: Option<WireError>,
+}
+
+fn none<T>() -> Option<T> {
+    None
+}
+
+#[derive(Deserialize)]
+struct VersionProbe {
+    #[serde(default)]
+    version: Option<u32>,
+}
+
+/// Encode a success reply `{"ok": true, "body": body}`.
+pub fn encode_ok<T: Serialize>(body: &T) -> Result<Vec<u8>, CodecError> {
+    encode(&OkEnvelope { ok: true, body })
+}
+
+/// Encode a failure reply `{"ok": false, "error": {...}}`.
+pub fn encode_error(err: &ParticipantError) -> Result<Vec<u8>, CodecError> {
+    encode(&ErrEnvelope {
+        ok: false,
+        error: &ErrorBody::from(err),
+    })
+}
+
+/// The message of a version mismatch, naming both versions.
+pub fn version_mismatch(what: &str, theirs: u32) -> ParticipantError {
+    ParticipantError::protocol(format!(
+        "protocol version mismatch: {what} has version {theirs}, this side speaks version {PROTOCOL_VERSION}"
+    ))
+}
+
+/// Decode a request body of verb `verb`, checking its version. Errors are
+/// [`ErrorKind::Protocol`] and name the verb and the problem.
+pub fn decode_request<T: DeserializeOwned + Versioned>(
+    verb: &str,
+    bytes: &[u8],
+) -> Result<T, ParticipantError> {
+    match rmp_serde::from_slice::<T>(bytes) {
+        Ok(req) if req.version() == PROTOCOL_VERSION => Ok(req),
+        Ok(req) => Err(version_mismatch(
+            &format!("the {verb} request"),
+            req.version(),
+        )),
+        Err(e) => {
+            // Another version may have another shape: report the version
+            // first when it can be read.
+            match rmp_serde::from_slice::<VersionProbe>(bytes) {
+                Ok(VersionProbe { version: Some(v) }) if v != PROTOCOL_VERSION => {
+                    Err(version_mismatch(&format!("the {verb} request"), v))
+                }
+                Ok(VersionProbe { version: None }) => Err(ParticipantError::protocol(format!(
+                    "malformed {verb} request: no `version` field ({e})"
+                ))),
+                Ok(_) => Err(ParticipantError::protocol(format!(
+                    "malformed {verb} request: {e}"
+                ))),
+                Err(_) if bytes.is_empty() => Err(ParticipantError::protocol(format!(
+                    "malformed {verb} request: the body is empty"
+                ))),
+                Err(_) => Err(ParticipantError::protocol(format!(
+                    "malformed {verb} request: not a MessagePack map ({e})"
+                ))),
+            }
+        }
+    }
+}
+
+/// Decode a reply envelope of verb `verb`. A failure reply becomes the
+/// [`ParticipantError`] it carries; a malformed reply or one of another
+/// version becomes an [`ErrorKind::Protocol`] error.
+pub fn decode_reply<T: DeserializeOwned + Versioned>(
+    verb: &str,
+    bytes: &[u8],
+) -> Result<T, ParticipantError> {
+    let env: WireEnvelope<T> = rmp_serde::from_slice(bytes)
+        .map_err(|e| ParticipantError::protocol(format!("malformed {verb} reply: {e}")))?;
+    if env.ok {
+        let body = env.body.ok_or_else(|| {
+            ParticipantError::protocol(format!("malformed {verb} reply: ok without a body"))
+        })?;
+        if body.version() != PROTOCOL_VERSION {
+            return Err(version_mismatch(
+                &format!("the {verb} reply"),
+                body.version(),
+            ));
+        }
+        Ok(body)
+    } else {
+        let err = env.error.ok_or_else(|| {
+            ParticipantError::protocol(format!("malformed {verb} reply: not ok, without an error"))
+        })?;
+        let message = err.message.unwrap_or_else(|| "(no message)".to_string());
+        let kind = err
+            .kind
+            .as_deref()
+            .map(ErrorKind::from_wire)
+            .unwrap_or(ErrorKind::Internal);
+        match err.version {
+            Some(v) if v != PROTOCOL_VERSION => Err(ParticipantError::new(
+                kind,
+                format!("{message} (the peer speaks protocol version {v}, this side {PROTOCOL_VERSION})"),
+            )),
+            _ => Err(ParticipantError::new(kind, message)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Advance, AdvanceReply, Empty, Field, StateBlob};
+
+    fn advance() -> Advance {
+        Advance {
+            version: PROTOCOL_VERSION,
+            window: 3,
+            iteration: 1,
+            t: 0.5,
+            dt: 1e-3,
+            fields: vec![Field::new("force", 3, vec![1.0, -2.0, 3.5])],
+        }
+    }
+
+    #[test]
+    fn a_request_round_trips() {
+        let bytes = encode(&advance()).unwrap();
+        let back: Advance = decode_request("advance", &bytes).unwrap();
+        assert_eq!(back, advance());
+    }
+
+    #[test]
+    fn requests_are_maps_with_named_fields() {
+        // 0x80..0x8f is a fixmap: named fields, not a positional array.
+        let bytes = encode(&Empty::default()).unwrap();
+        assert_eq!(bytes[0], 0x81);
+        assert_eq!(&bytes[1..9], b"\xa7version");
+    }
+
+    #[test]
+    fn another_version_is_refused_naming_both() {
+        let mut a = advance();
+        a.version = 7;
+        let bytes = encode(&a).unwrap();
+        let err = decode_request::<Advance>("advance", &bytes).unwrap_err();
+        assert_eq!(err.kind, ErrorKind::Protocol);
+        assert!(err.message.contains("version 7"), "{}", err.message);
+        assert!(
+            err.message.contains(&format!("version {PROTOCOL_VERSION}")),
+            "{}",
+            err.message
+        );
+    }
+
+    #[test]
+    fn another_version_with_another_shape_is_still_named() {
+        #[derive(Serialize)]
+        struct Future {
+            version: u32,
+            novel: String,
+        }
+        let bytes = encode(&Future {
+            version: 2,
+            novel: "x".into(),
+        })
+        .unwrap();
+        let err = decode_request::<Advance>("advance", &bytes).unwrap_err();
+        assert!(err.message.contains("version 2"), "{}", err.message);
+    }
+
+    #[test]
+    fn garbage_gives_an_error_not_a_panic() {
+        for bytes in [
+            &b""[..],
+            &b"\xc1"[..],
+            &b"hello world"[..],
+            &[0x81, 0xa7][..],
+            &[0xdf, 0xff, 0xff, 0xff, 0xff][..],
+        ] {
+            let err = decode_request::<Advance>("advance", bytes).unwrap_err();
+            assert_eq!(err.kind, ErrorKind::Protocol);
+            assert!(err.message.contains("advance"), "{}", err.message);
+            assert!(decode_reply::<AdvanceReply>("advance", bytes).is_err());
+        }
+        let missing = encode(&Empty::default()).unwrap();
+        let err = decode_request::<Advance>("advance", &missing).unwrap_err();
+        assert!(
+            err.message.contains("malformed advance request"),
+            "{}",
+            err.message
+        );
+    }
+
+    #[test]
+    fn reply_envelopes_round_trip() {
+        let blob = StateBlob {
+            version: PROTOCOL_VERSION,
+            state: vec![0, 1, 2, 255],
+        };
+        let ok = encode_ok(&blob).unwrap();
+        assert_eq!(decode_reply::<StateBlob>("save_state", &ok).unwrap(), blob);
+        // bytes travel as MessagePack bin (0xc4 len), not an array of ints
+        assert!(ok.windows(2).any(|w| w == [0xc4, 4]));
+
+        let e = ParticipantError::numerical("NaN in the displacement");
+        let bytes = encode_error(&e).unwrap();
+        let back = decode_reply::<StateBlob>("save_state", &bytes).unwrap_err();
+        assert_eq!(back, e);
+    }
+
+    #[test]
+    fn a_reply_of_another_version_is_refused() {
+        let bytes = encode_ok(&Empty { version: 9 }).unwrap();
+        let err = decode_reply::<Empty>("finalize", &bytes).unwrap_err();
+        assert!(err.message.contains("version 9"), "{}", err.message);
+    }
+}
