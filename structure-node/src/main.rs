@@ -109,10 +109,14 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let mut error = None;
     let mut done = 0u64;
     for k in 1..=steps {
-        // The last step lands exactly on end_time.
-        let h = if k == steps { end - solver.state.t } else { dt };
-        let h = if h > 0.0 { h } else { dt };
-        if let Err(e) = solver.step(h) {
+        // Times are k·dt (no drift); the last step lands exactly on end_time.
+        let (h, t_next) = if k == steps {
+            let h = end - (k - 1) as f64 * dt;
+            (if (h - dt).abs() <= 1e-9 * dt { dt } else { h }, end)
+        } else {
+            (dt, k as f64 * dt)
+        };
+        if let Err(e) = solver.step_to(h, t_next) {
             status = "failed".into();
             error = Some(e.to_string());
             break;

@@ -202,6 +202,12 @@ impl Newmark {
         f_next: &[f64],
         dt: f64,
     ) -> Result<(), StructureError> {
+        // A step that differs from the factorized one only by rounding (the
+        // last step of a run, sub-steps of a window) reuses the factorization.
+        let dt = match self.factored_dt {
+            Some(f) if (dt - f).abs() <= 1e-12 * f => f,
+            _ => dt,
+        };
         self.prepare(model, dt)?;
         let c = coef(&self.params, dt).a;
         let (al1, al2) = (self.params.alpha1, self.params.alpha2);

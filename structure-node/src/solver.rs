@@ -111,6 +111,14 @@ impl Solver {
         r
     }
 
+    /// One step of size `h` that ends at `t_next` (set exactly, so that
+    /// times do not drift over many steps).
+    pub fn step_to(&mut self, h: f64, t_next: f64) -> Result<(), StructureError> {
+        self.step(h)?;
+        self.state.t = t_next;
+        Ok(())
+    }
+
     /// Advance by `window` (s) in equal sub-steps no larger than the scene dt.
     /// Returns the number of sub-steps.
     pub fn advance(&mut self, window: f64) -> Result<u32, StructureError> {
@@ -126,6 +134,7 @@ impl Solver {
                 self.dt
             )));
         }
+        // Equal sub-steps (one factorization); the end time is set exactly.
         let sub = window / n;
         let t_end = self.state.t + window;
         for _ in 0..n as u64 {
