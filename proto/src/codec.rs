@@ -304,6 +304,57 @@ mod tests {
     }
 
     #[test]
+    fn field_values_are_a_bin_of_le_f64_and_arrays_are_accepted() {
+        let f = Field::new("p", 1, vec![1.5, -0.25]);
+        let bytes = encode(&f).unwrap();
+        let mut want = vec![0xc4, 16];
+        want.extend_from_slice(&1.5f64.to_le_bytes());
+        want.extend_from_slice(&(-0.25f64).to_le_bytes());
+        assert!(bytes.windows(want.len()).any(|w| w == want.as_slice()));
+        assert_eq!(decode::<Field>(&bytes).unwrap(), f);
+
+        // A peer may send an array of numbers, integers included.
+        #[derive(Serialize)]
+        struct ListField {
+            name: &'static str,
+            components: u32,
+            values: Vec<rmpv_like::Num>,
+        }
+        mod rmpv_like {
+            #[derive(serde::Serialize)]
+            #[serde(untagged)]
+            pub enum Num {
+                F(f64),
+                I(i64),
+            }
+        }
+        let list = encode(&ListField {
+            name: "p",
+            components: 1,
+            values: vec![rmpv_like::Num::F(1.5), rmpv_like::Num::I(-2)],
+        })
+        .unwrap();
+        assert_eq!(decode::<Field>(&list).unwrap().values, vec![1.5, -2.0]);
+
+        // A bin whose length is not a multiple of 8 is an error.
+        #[derive(Serialize)]
+        struct BadField {
+            name: &'static str,
+            components: u32,
+            #[serde(with = "serde_bytes")]
+            values: Vec<u8>,
+        }
+        let bad = encode(&BadField {
+            name: "p",
+            components: 1,
+            values: vec![0; 7],
+        })
+        .unwrap();
+        let e = decode::<Field>(&bad).unwrap_err().to_string();
+        assert!(e.contains("multiple of 8"), "{e}");
+    }
+
+    #[test]
     fn a_reply_of_another_version_is_refused() {
         let bytes = encode_ok(&Empty { version: 9 }).unwrap();
         let err = decode_reply::<Empty>("finalize", &bytes).unwrap_err();

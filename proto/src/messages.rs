@@ -191,12 +191,78 @@ pub struct ConfigureReply {
     pub dt_max: f64,
 }
 
-/// A named field over the interface points: `components` values per point.
+/// A named field over the interface points: `components` values per point,
+/// point-major (`values[components * i + c]`).
+///
+/// On the wire `values` is a MessagePack `bin` of little-endian IEEE-754
+/// doubles (8 bytes per value: numpy's `np.frombuffer(b, "<f8")`); a reader
+/// also accepts an array of numbers.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Field {
     pub name: String,
     pub components: u32,
+    #[serde(with = "f64_bin")]
     pub values: Vec<f64>,
+}
+
+/// `Vec<f64>` as a `bin` of little-endian doubles; decodes `bin` or an array.
+pub mod f64_bin {
+    use serde::de::{Error, SeqAccess, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(values: &[f64], s: S) -> Result<S::Ok, S::Error> {
+        let mut bytes = Vec::with_capacity(8 * values.len());
+        for v in values {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        s.serialize_bytes(&bytes)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+        d.deserialize_any(ValuesVisitor)
+    }
+
+    struct ValuesVisitor;
+
+    impl<'de> Visitor<'de> for ValuesVisitor {
+        type Value = Vec<f64>;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a bin of little-endian f64 (8 bytes each) or an array of numbers")
+        }
+
+        fn visit_bytes<E: Error>(self, b: &[u8]) -> Result<Vec<f64>, E> {
+            if b.len() % 8 != 0 {
+                return Err(E::custom(format!(
+                    "a bin of f64 must have a multiple of 8 bytes, got {}",
+                    b.len()
+                )));
+            }
+            Ok(b.chunks_exact(8)
+                .map(|c| {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(c);
+                    f64::from_le_bytes(a)
+                })
+                .collect())
+        }
+
+        fn visit_borrowed_bytes<E: Error>(self, b: &'de [u8]) -> Result<Vec<f64>, E> {
+            self.visit_bytes(b)
+        }
+
+        fn visit_byte_buf<E: Error>(self, b: Vec<u8>) -> Result<Vec<f64>, E> {
+            self.visit_bytes(&b)
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<f64>, A::Error> {
+            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 24));
+            while let Some(v) = seq.next_element::<f64>()? {
+                out.push(v);
+            }
+            Ok(out)
+        }
+    }
 }
 
 impl Field {
