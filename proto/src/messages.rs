@@ -232,7 +232,7 @@ pub mod f64_bin {
         }
 
         fn visit_bytes<E: Error>(self, b: &[u8]) -> Result<Vec<f64>, E> {
-            if b.len() % 8 != 0 {
+            if !b.chunks_exact(8).remainder().is_empty() {
                 return Err(E::custom(format!(
                     "a bin of f64 must have a multiple of 8 bytes, got {}",
                     b.len()
