@@ -551,3 +551,107 @@ fn a_hung_node_times_out_with_the_configured_timeout() {
     );
     assert!(remote.is_alive());
 }
+
+fn deploy(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/zenoh")
+        .join(name)
+}
+
+#[test]
+fn the_deploy_configs_parse() {
+    for name in [
+        "peer-local.json5",
+        "peer-local-node.json5",
+        "router.json5",
+        "client.json5",
+    ] {
+        BusConfig::new("r")
+            .with_zenoh_config(deploy(name))
+            .to_zenoh_config()
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    let missing = BusConfig::new("r")
+        .with_zenoh_config(deploy("nope.json5"))
+        .to_zenoh_config();
+    assert!(
+        matches!(&missing, Err(BusError::Config(m)) if m.contains("nope.json5")),
+        "{:?}",
+        missing.err()
+    );
+}
+
+/// The multi-machine layout on loopback: a router (router.json5), the node
+/// and the coupler as its clients (client.json5), endpoints overridden.
+#[test]
+fn a_run_through_a_router_with_the_deploy_configs() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let router = Bus::open(
+        &BusConfig::new("routed")
+            .with_zenoh_config(deploy("router.json5"))
+            .listen_on(ep.clone()),
+    )
+    .expect("router");
+    let client_cfg = BusConfig::new("routed")
+        .with_zenoh_config(deploy("client.json5"))
+        .connect_to(ep.clone());
+    let node = Bus::open(&client_cfg).expect("node session");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (nb, ns) = (node.clone(), stop.clone());
+    let t =
+        std::thread::spawn(move || nb.serve(Box::new(Toy::new("routed")), Role::Structure, &ns));
+    let coupler = Bus::open(&client_cfg).expect("coupler session");
+    let mut remote = coupler.connect(Role::Structure, quick()).expect("connect");
+    remote
+        .configure(&Configure {
+            version: PROTOCOL_VERSION,
+            scene: "points = 1".into(),
+            threads: 1,
+        })
+        .expect("configure");
+    let y = remote
+        .advance(&advance(0, 0, 0.0, vec![2.0; 3]))
+        .expect("advance");
+    assert_eq!(y.fields[0].values, vec![1.0; 3]);
+    remote.finalize().expect("finalize");
+    assert_eq!(
+        t.join().expect("thread").expect("serve"),
+        ServeEnd::Finalized
+    );
+    let _ = coupler.close();
+    let _ = node.close();
+    let _ = router.close();
+}
+
+/// The local layout: the coupler with peer-local.json5, the node with
+/// peer-local-node.json5 (ports overridden).
+#[test]
+fn a_local_run_with_the_peer_configs() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let coupler = Bus::open(
+        &BusConfig::new("local")
+            .with_zenoh_config(deploy("peer-local.json5"))
+            .listen_on(ep.clone()),
+    )
+    .expect("coupler");
+    let node = Bus::open(
+        &BusConfig::new("local")
+            .with_zenoh_config(deploy("peer-local-node.json5"))
+            .connect_to(ep),
+    )
+    .expect("node");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (nb, ns) = (node.clone(), stop.clone());
+    let t = std::thread::spawn(move || nb.serve(Box::new(Toy::new("local")), Role::Structure, &ns));
+    let mut remote = coupler.connect(Role::Structure, quick()).expect("connect");
+    assert_eq!(remote.hello().name, "local");
+    remote.finalize().expect("finalize");
+    assert_eq!(
+        t.join().expect("thread").expect("serve"),
+        ServeEnd::Finalized
+    );
+    let _ = node.close();
+    let _ = coupler.close();
+}
