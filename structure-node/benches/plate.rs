@@ -3,13 +3,11 @@
 //! Targets (issue 2): ≤ 1 ms per step, ≤ 200 ms to factorize.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use faer::sparse::linalg::solvers::SymbolicLlt;
-use faer::Side;
 use scene::SceneDoc;
 use std::hint::black_box;
 use structure_node::config::parse_scene;
 use structure_node::model::Model;
-use structure_node::newmark::{factorize, Newmark, NewmarkParams, State};
+use structure_node::newmark::{analyze, factorize, Newmark, NewmarkParams, State};
 
 const SCENE: &str = r#"
 [run]
@@ -46,14 +44,20 @@ fn bench(c: &mut Criterion) {
     g.bench_function("newmark_step", |b| {
         b.iter(|| nm.step(&m, &mut st, black_box(&f), 1e-3).expect("step"))
     });
-    let symbolic = SymbolicLlt::try_new(m.pattern.as_ref(), Side::Lower).expect("symbolic");
+    let symbolic = analyze(&m).expect("symbolic");
+    let mut chol = factorize(&symbolic, &m, &m.k).expect("llt");
+    eprintln!("nnz(L) = {}", chol.factor_len());
+    let mut x = f.clone();
+    g.bench_function("cholesky_solve", |b| b.iter(|| chol.solve(black_box(&mut x))));
+    let mut y = vec![0.0; m.nfree];
+    g.bench_function("mass_matvec", |b| b.iter(|| m.m_mul(black_box(&f), &mut y)));
     g.sample_size(20);
     g.bench_function("factorize_numeric", |b| {
         b.iter(|| factorize(&symbolic, &m, black_box(&m.k)).expect("llt"))
     });
     g.bench_function("factorize_symbolic_and_numeric", |b| {
         b.iter(|| {
-            let s = SymbolicLlt::try_new(m.pattern.as_ref(), Side::Lower).expect("symbolic");
+            let s = analyze(&m).expect("symbolic");
             factorize(&s, &m, black_box(&m.k)).expect("llt")
         })
     });

@@ -8,9 +8,8 @@
 //! 1e-12 relative between iterations.
 
 use crate::model::Model;
-use crate::newmark::{factorize, solve_in_place};
+use crate::newmark::{analyze, factorize};
 use crate::StructureError;
-use faer::sparse::linalg::solvers::SymbolicLlt;
 use faer::{Mat, Side};
 use rayon::prelude::*;
 
@@ -131,9 +130,7 @@ pub fn lowest_modes(model: &Model, count: usize) -> Result<Modes, StructureError
         )));
     }
     let p = (2 * count).max(count + 8).min(n);
-    let symbolic = SymbolicLlt::try_new(model.pattern.as_ref(), Side::Lower)
-        .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))?;
-    let llt = factorize(&symbolic, model, &model.k)?;
+    let mut llt = factorize(&analyze(model)?, model, &model.k)?;
     // Start vectors: a deterministic pseudo-random basis (no mode is orthogonal to it).
     let mut seed: u64 = 0x9E37_79B9_7F4A_7C15;
     let mut x: Vec<Vec<f64>> = (0..p)
@@ -159,13 +156,15 @@ pub fn lowest_modes(model: &Model, count: usize) -> Result<Modes, StructureError
                 t
             })
             .collect();
-        let y: Vec<Vec<f64>> = mx
-            .iter()
-            .map(|m| {
-                let mut t = m.clone();
-                solve_in_place(&llt, &mut t);
-                t
-            })
+        let mut ymat = Mat::<f64>::zeros(n, p);
+        for (j, m) in mx.iter().enumerate() {
+            for (i, v) in m.iter().enumerate() {
+                ymat[(i, j)] = *v;
+            }
+        }
+        llt.solve_mat(ymat.as_mut());
+        let y: Vec<Vec<f64>> = (0..p)
+            .map(|j| (0..n).map(|i| ymat[(i, j)]).collect())
             .collect();
         let my: Vec<Vec<f64>> = y
             .par_iter()

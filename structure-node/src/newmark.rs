@@ -9,10 +9,14 @@
 
 use crate::model::{sym_matvec, Model};
 use crate::StructureError;
-use faer::linalg::solvers::SolveCore;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
+};
 use faer::sparse::SparseColMatRef;
-use faer::{Conj, MatMut, Side};
+use faer::{Conj, MatMut, Par, Side};
+use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 /// The dynamic state over the free DOFs: displacement y, velocity ẏ,
@@ -78,33 +82,116 @@ fn coef(p: &NewmarkParams, dt: f64) -> Coef {
     }
 }
 
-/// Cholesky factorization of a sparse SPD matrix on the model pattern.
-pub fn factorize(
-    symbolic: &SymbolicLlt<usize>,
-    model: &Model,
-    val: &[f64],
-) -> Result<Llt<usize, f64>, StructureError> {
-    let mat = SparseColMatRef::new(model.pattern.as_ref(), val);
-    Llt::try_new_with_symbolic(symbolic.clone(), mat, Side::Lower).map_err(|e| {
-        StructureError::Singular(format!(
-            "sparse Cholesky failed ({e:?}): the matrix is not positive definite (is the structure supported?)"
-        ))
-    })
+/// Symbolic analysis (AMD ordering, elimination tree, supernodes) of the
+/// model's sparsity pattern; shared by every factorization on that pattern.
+pub fn analyze(model: &Model) -> Result<Arc<SymbolicCholesky<usize>>, StructureError> {
+    factorize_symbolic_cholesky(
+        model.pattern.as_ref(),
+        Side::Lower,
+        SymmetricOrdering::Amd,
+        CholeskySymbolicParams::default(),
+    )
+    .map(Arc::new)
+    .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))
 }
 
-/// Solve in place with a factorization.
-pub fn solve_in_place(llt: &Llt<usize, f64>, x: &mut [f64]) {
-    let n = x.len();
-    let mat = MatMut::from_column_major_slice_mut(x, n, 1);
-    llt.solve_in_place_with_conj(Conj::No, mat);
+/// A numeric sparse Cholesky factor L Lᵀ with its solve workspace, so that
+/// repeated solves allocate nothing. Solves run sequentially (one right-hand
+/// side is too little work to share); the factorization uses faer's global
+/// parallelism.
+pub struct SparseChol {
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
+    solve_buf: MemBuffer,
+    solve_cols: usize,
+}
+
+impl SparseChol {
+    /// Factorize the matrix with values `val` on the model pattern.
+    pub fn new(
+        symbolic: Arc<SymbolicCholesky<usize>>,
+        model: &Model,
+        val: &[f64],
+    ) -> Result<Self, StructureError> {
+        let mut c = Self {
+            values: vec![0.0; symbolic.len_val()],
+            solve_buf: MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
+            solve_cols: 1,
+            symbolic,
+        };
+        c.refactor(model, val)?;
+        Ok(c)
+    }
+
+    /// Numeric refactorization with new values on the same pattern.
+    pub fn refactor(&mut self, model: &Model, val: &[f64]) -> Result<(), StructureError> {
+        let par = faer::get_global_parallelism();
+        let mat = SparseColMatRef::new(model.pattern.as_ref(), val);
+        let mut buf = MemBuffer::new(
+            self.symbolic
+                .factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        );
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.values,
+                mat,
+                Side::Lower,
+                Default::default(),
+                par,
+                MemStack::new(&mut buf),
+                Default::default(),
+            )
+            .map_err(|e| {
+                StructureError::Singular(format!(
+                    "sparse Cholesky failed ({e:?}): the matrix is not positive definite (is the structure supported?)"
+                ))
+            })?;
+        Ok(())
+    }
+
+    /// Entries of the factor L.
+    pub fn factor_len(&self) -> usize {
+        self.values.len()
+    }
+
+    /// Solve A X = B in place for the columns of `rhs`.
+    pub fn solve_mat(&mut self, rhs: MatMut<'_, f64>) {
+        let k = rhs.ncols();
+        if k > self.solve_cols {
+            self.solve_buf =
+                MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq));
+            self.solve_cols = k;
+        }
+        LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
+            Conj::No,
+            rhs,
+            Par::Seq,
+            MemStack::new(&mut self.solve_buf),
+        );
+    }
+
+    /// Solve A x = b in place.
+    pub fn solve(&mut self, x: &mut [f64]) {
+        let n = x.len();
+        self.solve_mat(MatMut::from_column_major_slice_mut(x, n, 1));
+    }
+}
+
+/// Factorize `val` on the model pattern (convenience for one-off solves).
+pub fn factorize(
+    symbolic: &Arc<SymbolicCholesky<usize>>,
+    model: &Model,
+    val: &[f64],
+) -> Result<SparseChol, StructureError> {
+    SparseChol::new(symbolic.clone(), model, val)
 }
 
 /// The Newmark solver: parameters, factorization and work vectors (no state).
 pub struct Newmark {
     pub params: NewmarkParams,
-    symbolic: SymbolicLlt<usize>,
+    symbolic: Arc<SymbolicCholesky<usize>>,
     factored_dt: Option<f64>,
-    llt: Option<Llt<usize, f64>>,
+    llt: Option<SparseChol>,
     keff: Vec<f64>,
     // work vectors
     p: Vec<f64>,
@@ -117,8 +204,7 @@ pub struct Newmark {
 
 impl Newmark {
     pub fn new(model: &Model, params: NewmarkParams) -> Result<Self, StructureError> {
-        let symbolic = SymbolicLlt::try_new(model.pattern.as_ref(), Side::Lower)
-            .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))?;
+        let symbolic = analyze(model)?;
         let n = model.nfree;
         Ok(Self {
             params,
@@ -135,7 +221,7 @@ impl Newmark {
     }
 
     /// The symbolic factorization (shared with modal analysis).
-    pub fn symbolic(&self) -> &SymbolicLlt<usize> {
+    pub fn symbolic(&self) -> &Arc<SymbolicCholesky<usize>> {
         &self.symbolic
     }
 
@@ -149,6 +235,8 @@ impl Newmark {
         if self.factored_dt == Some(dt) && self.llt.is_some() {
             return Ok(());
         }
+        // A failed refactorization leaves no valid factor behind.
+        self.factored_dt = None;
         let c = coef(&self.params, dt);
         let (a0, a1) = (c.a[0], c.a[1]);
         let (al1, al2) = (self.params.alpha1, self.params.alpha2);
@@ -158,7 +246,10 @@ impl Newmark {
         for ((o, k), m) in self.keff.iter_mut().zip(&model.k).zip(&model.m) {
             *o = ck * k + cm * m;
         }
-        self.llt = Some(factorize(&self.symbolic, model, &self.keff)?);
+        match self.llt.as_mut() {
+            Some(l) => l.refactor(model, &self.keff)?,
+            None => self.llt = Some(factorize(&self.symbolic, model, &self.keff)?),
+        }
         self.factored_dt = Some(dt);
         self.factorizations += 1;
         Ok(())
@@ -187,8 +278,8 @@ impl Newmark {
             state.a.iter_mut().for_each(|x| *x = 0.0);
             return Ok(());
         }
-        let llt = factorize(&self.symbolic, model, &model.m)?;
-        solve_in_place(&llt, &mut rhs);
+        let mut llt = factorize(&self.symbolic, model, &model.m)?;
+        llt.solve(&mut rhs);
         state.a = rhs;
         Ok(())
     }
@@ -231,9 +322,9 @@ impl Newmark {
         }
         let llt = self
             .llt
-            .as_ref()
+            .as_mut()
             .ok_or_else(|| StructureError::Numerical("no factorization".into()))?;
-        solve_in_place(llt, &mut self.rhs);
+        llt.solve(&mut self.rhs);
         // eqs. 15–16
         for i in 0..n {
             let y_new = self.rhs[i];
@@ -255,10 +346,8 @@ impl Newmark {
 
 /// Static solution K y = F.
 pub fn solve_static(model: &Model, f: &[f64]) -> Result<Vec<f64>, StructureError> {
-    let symbolic = SymbolicLlt::try_new(model.pattern.as_ref(), Side::Lower)
-        .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))?;
-    let llt = factorize(&symbolic, model, &model.k)?;
+    let mut llt = factorize(&analyze(model)?, model, &model.k)?;
     let mut y = f.to_vec();
-    solve_in_place(&llt, &mut y);
+    llt.solve(&mut y);
     Ok(y)
 }
