@@ -1,0 +1,546 @@
+//! The `[fluid]` scene section: typed, documented (SI units), validated with
+//! errors that name the dotted key and the reason.
+
+use scene::{SceneDoc, SceneError};
+use serde::{Deserialize, Serialize};
+
+/// `[fluid]`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidSection {
+    /// Space dimension, 2 or 3. 2D: x horizontal, y up, z = 0. 3D: z up.
+    pub dimension: u32,
+    /// Initial particle spacing l0, m.
+    pub spacing: f64,
+    /// Density ρ, kg/m³ (default 1000).
+    #[serde(default = "d_density")]
+    pub density: f64,
+    /// Kinematic viscosity ν, m²/s (default 0: the viscosity loop is skipped).
+    #[serde(default)]
+    pub viscosity: f64,
+    /// Gravity, m/s² as a 3-vector (default [0,-9.81,0] in 2D, [0,0,-9.81] in 3D).
+    #[serde(default)]
+    pub gravity: Option<[f64; 3]>,
+    /// Time step, s: the fixed step, or the largest step when `courant` is set.
+    pub dt: f64,
+    /// Courant number C: adaptive step dt = min(dt, C l0 / max|u|). None: fixed step.
+    #[serde(default)]
+    pub courant: Option<f64>,
+    /// The tank (open top).
+    pub tank: TankSpec,
+    /// `[[fluid.water]]`: water blocks (boxes filled with fluid particles).
+    #[serde(default)]
+    pub water: Vec<BlockSpec>,
+    /// `[[fluid.obstacle]]`: rigid box obstacles (wall + dummy particles).
+    #[serde(default)]
+    pub obstacle: Vec<BlockSpec>,
+    /// `[fluid.kernel]`: effective radii.
+    #[serde(default)]
+    pub kernel: KernelSpec,
+    /// `[fluid.ppe]`: pressure Poisson equation.
+    #[serde(default)]
+    pub ppe: PpeSpec,
+    /// `[fluid.surface]`: free-surface detection.
+    #[serde(default)]
+    pub surface: SurfaceSpec,
+    /// `[fluid.stabilization]`: safeguards.
+    #[serde(default)]
+    pub stabilization: StabilizationSpec,
+    /// Reorder particles by cell every this many steps (default 10; 0 = never).
+    #[serde(default = "d_reorder")]
+    pub reorder_interval: u32,
+}
+
+fn d_density() -> f64 {
+    1000.0
+}
+fn d_reorder() -> u32 {
+    10
+}
+
+/// `[fluid.tank]`: inner box `origin .. origin + size`, open at the top.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TankSpec {
+    /// Inner size, m (2 values in 2D, 3 in 3D). The vertical entry is the wall height.
+    pub size: Vec<f64>,
+    /// Inner corner, m (default 0).
+    #[serde(default)]
+    pub origin: Option<Vec<f64>>,
+    /// Boundary layers: 1 wall layer + dummy layers (default 3; at least 1 + floor(re_density)).
+    #[serde(default = "d_layers")]
+    pub wall_layers: u32,
+    /// The face whose wall particles follow an outside displacement
+    /// ("x_min", "x_max", "y_min", "y_max" (3D), "z_min" (3D); 2D also "y_min"). None: all rigid.
+    #[serde(default)]
+    pub flexible_wall: Option<String>,
+}
+
+fn d_layers() -> u32 {
+    3
+}
+
+/// A box `min .. max`, m (2 or 3 values each).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct BlockSpec {
+    pub min: Vec<f64>,
+    pub max: Vec<f64>,
+}
+
+/// `[fluid.kernel]`: effective radii in units of the spacing l0.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct KernelSpec {
+    /// Number density, gradient, divergence, surface detection (default 2.1).
+    #[serde(default = "d_re")]
+    pub re_density: f64,
+    /// Laplacian (PPE and viscosity) (default 2.1; 3.1 and 4.0 are common in 2D).
+    #[serde(default = "d_re")]
+    pub re_laplacian: f64,
+}
+
+fn d_re() -> f64 {
+    2.1
+}
+
+impl Default for KernelSpec {
+    fn default() -> Self {
+        Self {
+            re_density: d_re(),
+            re_laplacian: d_re(),
+        }
+    }
+}
+
+/// Preconditioner of the PPE's conjugate gradient.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Preconditioner {
+    /// Diagonal (Jacobi).
+    Jacobi,
+    /// Block incomplete Cholesky IC(0), blocks of consecutive rows (cell order).
+    BlockIc0,
+}
+
+/// `[fluid.ppe]`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpeSpec {
+    /// Blending γ of the mixed source term, eq. 6 (default 0.01).
+    #[serde(default = "d_gamma")]
+    pub gamma: f64,
+    /// Relative residual |r|/|b| at which CG stops (default 1e-6).
+    #[serde(default = "d_tol")]
+    pub tolerance: f64,
+    /// Iteration cap (default 1000).
+    #[serde(default = "d_maxit")]
+    pub max_iterations: u32,
+    /// "jacobi" (default) or "block_ic0".
+    #[serde(default = "d_pre")]
+    pub preconditioner: Preconditioner,
+}
+
+fn d_gamma() -> f64 {
+    0.01
+}
+fn d_tol() -> f64 {
+    1e-6
+}
+fn d_maxit() -> u32 {
+    1000
+}
+fn d_pre() -> Preconditioner {
+    Preconditioner::Jacobi
+}
+
+impl Default for PpeSpec {
+    fn default() -> Self {
+        Self {
+            gamma: d_gamma(),
+            tolerance: d_tol(),
+            max_iterations: d_maxit(),
+            preconditioner: d_pre(),
+        }
+    }
+}
+
+/// `[fluid.surface]`: a particle is on the free surface (P = 0) if
+/// n* < beta n0, or if its neighbour asymmetry |F| > alpha |F|₀ (Zhang & Wan).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceSpec {
+    /// Number-density threshold β (default 0.8).
+    #[serde(default = "d_beta")]
+    pub beta: f64,
+    /// Asymmetry threshold α relative to |F|₀ of a flat surface (default 0.9; 0 disables).
+    #[serde(default = "d_alpha")]
+    pub alpha: f64,
+}
+
+fn d_beta() -> f64 {
+    0.8
+}
+fn d_alpha() -> f64 {
+    0.9
+}
+
+impl Default for SurfaceSpec {
+    fn default() -> Self {
+        Self {
+            beta: d_beta(),
+            alpha: d_alpha(),
+        }
+    }
+}
+
+/// Form of the pressure gradient.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum GradientForm {
+    /// (P_j − P̂_i) with P̂_i the neighbourhood minimum (Koshizuka & Oka), default.
+    Min,
+    /// (P_j + P_i) as printed in eq. 2.
+    Sum,
+}
+
+/// `[fluid.stabilization]`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StabilizationSpec {
+    /// Set negative pressures to 0 after the PPE (default true).
+    #[serde(default = "d_true")]
+    pub clamp_negative_pressure: bool,
+    /// Collision (anti-clustering) safeguard (default true).
+    #[serde(default = "d_true")]
+    pub collision: bool,
+    /// Pairs closer than this × l0 that approach each other collide (default 0.5).
+    #[serde(default = "d_coll_dist")]
+    pub collision_distance: f64,
+    /// Restitution coefficient of the collision (default 0.2).
+    #[serde(default = "d_coll_e")]
+    pub collision_restitution: f64,
+    /// Pressure gradient form, "min" (default) or "sum".
+    #[serde(default = "d_grad")]
+    pub gradient: GradientForm,
+}
+
+fn d_true() -> bool {
+    true
+}
+fn d_coll_dist() -> f64 {
+    0.5
+}
+fn d_coll_e() -> f64 {
+    0.2
+}
+fn d_grad() -> GradientForm {
+    GradientForm::Min
+}
+
+impl Default for StabilizationSpec {
+    fn default() -> Self {
+        Self {
+            clamp_negative_pressure: true,
+            collision: true,
+            collision_distance: d_coll_dist(),
+            collision_restitution: d_coll_e(),
+            gradient: d_grad(),
+        }
+    }
+}
+
+/// Tank faces.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+pub enum Face {
+    XMin,
+    XMax,
+    YMin,
+    YMax,
+    ZMin,
+}
+
+impl Face {
+    pub fn parse(s: &str, dim: usize) -> Option<Face> {
+        let f = match s {
+            "x_min" => Face::XMin,
+            "x_max" => Face::XMax,
+            "y_min" => Face::YMin,
+            "y_max" if dim == 3 => Face::YMax,
+            "z_min" if dim == 3 => Face::ZMin,
+            _ => return None,
+        };
+        Some(f)
+    }
+    /// (axis, side: false = min, true = max).
+    pub fn axis_side(self) -> (usize, bool) {
+        match self {
+            Face::XMin => (0, false),
+            Face::XMax => (0, true),
+            Face::YMin => (1, false),
+            Face::YMax => (1, true),
+            Face::ZMin => (2, false),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Face::XMin => "x_min",
+            Face::XMax => "x_max",
+            Face::YMin => "y_min",
+            Face::YMax => "y_max",
+            Face::ZMin => "z_min",
+        }
+    }
+}
+
+/// Largest velocity expected in the scene (free fall from the highest water
+/// top to the tank bottom), m/s; used for the dt sanity check.
+pub fn velocity_scale(f: &FluidSection) -> f64 {
+    let dim = f.dimension as usize;
+    let up = dim - 1;
+    let bottom = f.tank.origin.as_ref().map_or(0.0, |o| o[up]);
+    let top = f
+        .water
+        .iter()
+        .map(|b| b.max.get(up).copied().unwrap_or(0.0))
+        .fold(bottom, f64::max);
+    let g = gravity(f);
+    let gn = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    (2.0 * gn * (top - bottom).max(f.spacing)).sqrt().max(1e-3)
+}
+
+/// Gravity with the dimension's default.
+pub fn gravity(f: &FluidSection) -> [f64; 3] {
+    f.gravity.unwrap_or(if f.dimension == 2 {
+        [0.0, -9.81, 0.0]
+    } else {
+        [0.0, 0.0, -9.81]
+    })
+}
+
+/// The Courant number above which `dt` is refused as 10× too large: 10 × 0.5.
+pub const COURANT_REFUSE: f64 = 5.0;
+
+fn vec_dim(doc: &SceneDoc, key: &str, v: &[f64], dim: usize) -> Result<[f64; 3], SceneError> {
+    if v.len() != dim {
+        return Err(doc.invalid(key, format!("needs {dim} values, got {}", v.len())));
+    }
+    if !v.iter().all(|x| x.is_finite()) {
+        return Err(doc.invalid(key, "must be finite"));
+    }
+    let mut out = [0.0; 3];
+    out[..dim].copy_from_slice(v);
+    Ok(out)
+}
+
+impl FluidSection {
+    pub fn dim(&self) -> usize {
+        self.dimension as usize
+    }
+
+    /// Tank inner box (lo, hi), 3-vectors (z = 0 in 2D).
+    pub fn tank_box(&self) -> ([f64; 3], [f64; 3]) {
+        let dim = self.dim();
+        let mut lo = [0.0; 3];
+        let mut hi = [0.0; 3];
+        for a in 0..dim {
+            lo[a] = self.tank.origin.as_ref().map_or(0.0, |o| o[a]);
+            hi[a] = lo[a] + self.tank.size[a];
+        }
+        (lo, hi)
+    }
+
+    /// Check every value; errors name the dotted key (`fluid.…`) and the reason.
+    pub fn validate(&self, doc: &SceneDoc) -> Result<(), SceneError> {
+        if self.dimension != 2 && self.dimension != 3 {
+            return Err(doc.invalid("fluid.dimension", "must be 2 or 3"));
+        }
+        let dim = self.dim();
+        let l0 = self.spacing;
+        if !(l0.is_finite() && l0 > 0.0) {
+            return Err(doc.invalid("fluid.spacing", "must be a positive length in m"));
+        }
+        if !(self.density.is_finite() && self.density > 0.0) {
+            return Err(doc.invalid("fluid.density", "must be positive (kg/m³)"));
+        }
+        if !(self.viscosity.is_finite() && self.viscosity >= 0.0) {
+            return Err(doc.invalid("fluid.viscosity", "must be ≥ 0 (m²/s)"));
+        }
+        if let Some(g) = self.gravity {
+            if !g.iter().all(|x| x.is_finite()) {
+                return Err(doc.invalid("fluid.gravity", "must be finite"));
+            }
+            if dim == 2 && g[2] != 0.0 {
+                return Err(doc.invalid("fluid.gravity", "z component must be 0 in 2D"));
+            }
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(doc.invalid("fluid.dt", "must be a positive time in s"));
+        }
+        if let Some(c) = self.courant {
+            if !(c.is_finite() && c > 0.0 && c <= 1.0) {
+                return Err(doc.invalid("fluid.courant", "must be in (0, 1]"));
+            }
+        }
+        let k = &self.kernel;
+        if !(k.re_density.is_finite() && k.re_density > 1.0 && k.re_density <= 6.0) {
+            return Err(doc.invalid("fluid.kernel.re_density", "must be in (1, 6] spacings"));
+        }
+        if !(k.re_laplacian.is_finite() && k.re_laplacian > 1.0 && k.re_laplacian <= 6.0) {
+            return Err(doc.invalid("fluid.kernel.re_laplacian", "must be in (1, 6] spacings"));
+        }
+        let p = &self.ppe;
+        if !(p.gamma.is_finite() && (0.0..=1.0).contains(&p.gamma)) {
+            return Err(doc.invalid("fluid.ppe.gamma", "must be in [0, 1]"));
+        }
+        if !(p.tolerance.is_finite() && p.tolerance > 0.0 && p.tolerance < 1.0) {
+            return Err(doc.invalid("fluid.ppe.tolerance", "must be in (0, 1)"));
+        }
+        if p.max_iterations == 0 {
+            return Err(doc.invalid("fluid.ppe.max_iterations", "must be ≥ 1"));
+        }
+        let s = &self.surface;
+        if !(s.beta.is_finite() && s.beta > 0.0 && s.beta < 1.0) {
+            return Err(doc.invalid("fluid.surface.beta", "must be in (0, 1)"));
+        }
+        if !(s.alpha.is_finite() && s.alpha >= 0.0) {
+            return Err(doc.invalid("fluid.surface.alpha", "must be ≥ 0"));
+        }
+        let st = &self.stabilization;
+        if !(st.collision_distance.is_finite()
+            && st.collision_distance > 0.0
+            && st.collision_distance < 1.0)
+        {
+            return Err(doc.invalid(
+                "fluid.stabilization.collision_distance",
+                "must be in (0, 1) spacings",
+            ));
+        }
+        if !(st.collision_restitution.is_finite()
+            && (0.0..=1.0).contains(&st.collision_restitution))
+        {
+            return Err(doc.invalid(
+                "fluid.stabilization.collision_restitution",
+                "must be in [0, 1]",
+            ));
+        }
+        // Tank.
+        let size = vec_dim(doc, "fluid.tank.size", &self.tank.size, dim)?;
+        for (a, &v) in size.iter().enumerate().take(dim) {
+            if v < 2.0 * l0 {
+                return Err(doc.invalid(
+                    "fluid.tank.size",
+                    format!("entry {a} ({v} m) must be at least two spacings"),
+                ));
+            }
+            if v / l0 > 1e5 {
+                return Err(doc.invalid("fluid.tank.size", "more than 1e5 spacings"));
+            }
+        }
+        if let Some(o) = &self.tank.origin {
+            vec_dim(doc, "fluid.tank.origin", o, dim)?;
+        }
+        let min_layers = 1 + k.re_density.floor() as u32;
+        if self.tank.wall_layers < min_layers || self.tank.wall_layers > 8 {
+            return Err(doc.invalid(
+                "fluid.tank.wall_layers",
+                format!(
+                    "must be in [{min_layers}, 8]: 1 wall layer and enough dummy layers to complete the kernel support of re_density = {}",
+                    k.re_density
+                ),
+            ));
+        }
+        if let Some(fw) = &self.tank.flexible_wall {
+            if Face::parse(fw, dim).is_none() {
+                let allowed = if dim == 2 {
+                    "x_min, x_max, y_min"
+                } else {
+                    "x_min, x_max, y_min, y_max, z_min"
+                };
+                return Err(doc.invalid(
+                    "fluid.tank.flexible_wall",
+                    format!("`{fw}` is not a wall face of the open tank; use one of {allowed}"),
+                ));
+            }
+        }
+        let (lo, hi) = self.tank_box();
+        let eps = 1e-9 * l0.max(1.0);
+        if self.water.is_empty() {
+            return Err(doc.invalid("fluid.water", "at least one water block is needed"));
+        }
+        let mut blocks = Vec::new();
+        for (i, b) in self.water.iter().enumerate() {
+            let bmin = vec_dim(doc, &format!("fluid.water[{i}].min"), &b.min, dim)?;
+            let bmax = vec_dim(doc, &format!("fluid.water[{i}].max"), &b.max, dim)?;
+            for a in 0..dim {
+                if bmax[a] - bmin[a] < l0 - eps {
+                    return Err(doc.invalid(
+                        format!("fluid.water[{i}].max"),
+                        "must exceed min by at least one spacing in every direction",
+                    ));
+                }
+                if bmin[a] < lo[a] - eps {
+                    return Err(
+                        doc.invalid(format!("fluid.water[{i}].min"), "water outside the tank")
+                    );
+                }
+                if bmax[a] > hi[a] + eps {
+                    return Err(
+                        doc.invalid(format!("fluid.water[{i}].max"), "water outside the tank")
+                    );
+                }
+            }
+            for (j, (omin, omax)) in blocks.iter().enumerate() {
+                if boxes_overlap(&bmin, &bmax, omin, omax, dim, eps) {
+                    return Err(doc.invalid(
+                        format!("fluid.water[{i}]"),
+                        format!("overlaps fluid.water[{j}]"),
+                    ));
+                }
+            }
+            blocks.push((bmin, bmax));
+        }
+        for (i, b) in self.obstacle.iter().enumerate() {
+            let bmin = vec_dim(doc, &format!("fluid.obstacle[{i}].min"), &b.min, dim)?;
+            let bmax = vec_dim(doc, &format!("fluid.obstacle[{i}].max"), &b.max, dim)?;
+            for a in 0..dim {
+                if bmax[a] - bmin[a] < l0 - eps {
+                    return Err(doc.invalid(
+                        format!("fluid.obstacle[{i}].max"),
+                        "must exceed min by at least one spacing in every direction",
+                    ));
+                }
+                if bmin[a] < lo[a] - eps || bmax[a] > hi[a] + eps {
+                    return Err(
+                        doc.invalid(format!("fluid.obstacle[{i}]"), "obstacle outside the tank")
+                    );
+                }
+            }
+        }
+        // Courant sanity check: dt is refused when C = u dt / l0 exceeds 10 × 0.5.
+        let u = velocity_scale(self);
+        let c = u * self.dt / l0;
+        if c > COURANT_REFUSE {
+            return Err(doc.invalid(
+                "fluid.dt",
+                format!(
+                    "{} s gives a Courant number {c:.2} at the free-fall speed {u:.2} m/s: more than 10× the limit 0.5 (dt ≤ {:.3e} s)",
+                    self.dt,
+                    0.5 * l0 / u
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn boxes_overlap(
+    amin: &[f64; 3],
+    amax: &[f64; 3],
+    bmin: &[f64; 3],
+    bmax: &[f64; 3],
+    dim: usize,
+    eps: f64,
+) -> bool {
+    (0..dim).all(|a| amin[a] < bmax[a] - eps && bmin[a] < amax[a] - eps)
+}

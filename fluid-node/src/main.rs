@@ -1,0 +1,236 @@
+//! `fluid-node`: run a rigid fluid scene alone (`run`), or serve the solver
+//! to the coupler (`serve`, provided by the bus glue of the coupling issue).
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use fluid_node::participant::build;
+use fluid_node::{Fluid, Kind, StepStats};
+use scene::output::{write_summary, ProbeWriter};
+use scene::vtk::{write_vtp, PointData, PvdSeries};
+use scene::SceneDoc;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(name = "fluid-node", version, about = "MPS fluid solver node")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scene with rigid walls and write probes.csv, summary.json and VTK snapshots.
+    Run {
+        /// Scene TOML file.
+        scene: PathBuf,
+        /// Output directory (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Override a scene value: `--set fluid.spacing=0.01` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+    },
+    /// Serve the solver over Zenoh to the coupler.
+    Serve {
+        /// Run id (key expressions `fsi/<run>/fluid/...`).
+        #[arg(long)]
+        run: String,
+        /// Zenoh config file.
+        #[arg(long)]
+        zenoh: Option<PathBuf>,
+    },
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run {
+            scene,
+            out,
+            sets,
+            threads,
+        } => {
+            if threads > 0 {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build_global()
+                    .context("thread pool")?;
+            }
+            run(&scene, &out, &sets)
+        }
+        Cmd::Serve { run, .. } => bail!(
+            "`serve` (run `{run}`) needs the Zenoh glue of the coupling issue, which this build does not include yet"
+        ),
+    }
+}
+
+fn snapshot(fluid: &Fluid, path: &Path) -> std::io::Result<()> {
+    let s = fluid.state();
+    let idx: Vec<usize> = (0..s.pos.len())
+        .filter(|&i| s.kind[i] == Kind::Fluid)
+        .collect();
+    let pts: Vec<[f64; 3]> = idx.iter().map(|&i| s.pos[i]).collect();
+    let p: Vec<f64> = idx.iter().map(|&i| s.pressure[i]).collect();
+    let v: Vec<[f64; 3]> = idx.iter().map(|&i| s.vel[i]).collect();
+    write_vtp(
+        path,
+        &pts,
+        &[],
+        &[
+            PointData::Scalar("pressure", &p),
+            PointData::Vector("velocity", &v),
+        ],
+    )
+}
+
+fn boundary_snapshot(fluid: &Fluid, path: &Path) -> std::io::Result<()> {
+    let s = fluid.state();
+    let idx: Vec<usize> = (0..s.pos.len())
+        .filter(|&i| s.kind[i] == Kind::Wall)
+        .collect();
+    let pts: Vec<[f64; 3]> = idx.iter().map(|&i| s.pos[i]).collect();
+    let p: Vec<f64> = idx.iter().map(|&i| s.pressure[i]).collect();
+    write_vtp(path, &pts, &[], &[PointData::Scalar("pressure", &p)])
+}
+
+#[derive(Default)]
+struct Totals {
+    steps: u64,
+    iters: u64,
+    search: f64,
+    explicit: f64,
+    assemble: f64,
+    solve: f64,
+    correct: f64,
+    unconverged: u64,
+}
+
+impl Totals {
+    fn add(&mut self, s: &StepStats) {
+        self.steps += 1;
+        self.iters += s.ppe_iterations as u64;
+        self.search += s.time_search;
+        self.explicit += s.time_explicit;
+        self.assemble += s.time_assemble;
+        self.solve += s.time_solve;
+        self.correct += s.time_correct;
+        self.unconverged += (!s.ppe_converged) as u64;
+    }
+}
+
+fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
+    let doc = SceneDoc::load(scene_path, sets)?;
+    let (sc, mut fluid) = build(&doc)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let cols = fluid.probe_columns();
+    let mut writer = ProbeWriter::create(out, cols)
+        .with_context(|| format!("cannot write {}", out.join("probes.csv").display()))?;
+    let mut pvd = PvdSeries::new(out, "fluid");
+    let nf = fluid.count(Kind::Fluid);
+    let ntot = fluid.len();
+    tracing::info!(
+        scene = %scene_path.display(),
+        fluid = nf,
+        total = ntot,
+        "fluid-node run `{}` to t = {} s",
+        sc.run.name,
+        sc.run.end_time
+    );
+    if sc.run.vtk {
+        boundary_snapshot(&fluid, &out.join("boundary.vtp"))?;
+    }
+    let emit = |fluid: &mut Fluid, writer: &mut ProbeWriter, pvd: &mut PvdSeries| -> Result<()> {
+        let t = fluid.state().t;
+        let v = fluid.probe_values();
+        writer.push(t, &v)?;
+        if sc.run.vtk {
+            snapshot(fluid, &pvd.next_path())?;
+            pvd.push(t)?;
+        }
+        Ok(())
+    };
+    emit(&mut fluid, &mut writer, &mut pvd)?;
+    let wall = Instant::now();
+    let mut tot = Totals::default();
+    let mut k = 1u64;
+    let mut status = "ok".to_string();
+    let mut failure = None;
+    loop {
+        let t = fluid.state().t;
+        if t >= sc.run.end_time - 1e-12 {
+            break;
+        }
+        let target = (k as f64 * sc.run.output_interval).min(sc.run.end_time);
+        k += 1;
+        if target <= t {
+            continue;
+        }
+        match fluid.advance_to(target, None, |s| tot.add(s)) {
+            Ok(_) => {
+                emit(&mut fluid, &mut writer, &mut pvd)?;
+                let el = wall.elapsed().as_secs_f64();
+                tracing::info!(
+                    t = format!("{:.4}", fluid.state().t),
+                    steps = tot.steps,
+                    ppe_it = format!("{:.1}", tot.iters as f64 / tot.steps.max(1) as f64),
+                    wall_s = format!("{el:.1}"),
+                    max_disp_l0 =
+                        format!("{:.3}", fluid.max_fluid_displacement() / fluid.params.l0),
+                    "progress"
+                );
+            }
+            Err(e) => {
+                // The state is the last good step: write it, then fail.
+                tracing::error!("{e}");
+                snapshot(&fluid, &out.join("last_good.vtp"))?;
+                status = format!("failed: {e}");
+                failure = Some(e);
+                break;
+            }
+        }
+    }
+    let wall_s = wall.elapsed().as_secs_f64();
+    let steps = tot.steps.max(1) as f64;
+    let us_pps = wall_s / steps / ntot as f64 * 1e6;
+    let compute = tot.search + tot.explicit + tot.assemble + tot.solve + tot.correct;
+    let summary = serde_json::json!({
+        "status": status,
+        "scene": sc.run.name,
+        "wall_time_s": wall_s,
+        "steps": tot.steps,
+        "t_end": fluid.state().t,
+        "particles_fluid": nf,
+        "particles_total": ntot,
+        "mean_ppe_iterations": tot.iters as f64 / steps,
+        "ppe_unconverged_steps": tot.unconverged,
+        "max_fluid_displacement_m": fluid.max_fluid_displacement(),
+        "us_per_particle_step": us_pps,
+        "ppe_share": (tot.assemble + tot.solve) / compute.max(1e-300),
+        "time_s": {
+            "search": tot.search, "explicit": tot.explicit, "ppe_assemble": tot.assemble,
+            "ppe_solve": tot.solve, "correct": tot.correct,
+        },
+        "probes": writer.stats_json(),
+    });
+    write_summary(out, &summary)?;
+    tracing::info!(
+        wall_s = format!("{wall_s:.2}"),
+        us_per_particle_step = format!("{us_pps:.3}"),
+        "done: {status}"
+    );
+    match failure {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,312 @@
+//! [`proto::Participant`] for the MPS solver.
+//!
+//! Interface mesh: the wall particles of the flexible patch (first layer),
+//! normals into the fluid, areas l0² (3D) or l0 (2D, per unit depth).
+//! `advance` takes `displacement` and `velocity` (3 per interface point, at
+//! the end of the window), moves the patch's wall particles and the dummies
+//! behind them (linear in time across the sub-steps), and returns `pressure`
+//! (1 per interface point) and the fluid probes at the end of the window.
+
+use crate::probes::fluid_probes;
+use crate::solver::{Fluid, FluidState};
+use crate::{FluidError, FluidSection, Kind};
+use proto::{
+    field, Advance, AdvanceReply, Configure, ConfigureReply, Field, FinalizeReply, HelloReply,
+    InterfaceMesh, Participant, ParticipantError, Role, Snapshot, PROTOCOL_VERSION,
+};
+use scene::{ProbeSpec, RunSection, SceneDoc, SceneError};
+use serde::Deserialize;
+
+/// A scene as the fluid node reads it: its own section, `[run]` and
+/// `[[probe]]`; the other sections are accepted and ignored.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidScene {
+    pub run: RunSection,
+    pub fluid: FluidSection,
+    #[serde(default)]
+    pub probe: Vec<ProbeSpec>,
+    #[serde(default)]
+    pub structure: Option<toml::Value>,
+    #[serde(default)]
+    pub coupling: Option<toml::Value>,
+    #[serde(default)]
+    pub zenoh: Option<toml::Value>,
+    #[serde(default)]
+    pub output: Option<toml::Value>,
+}
+
+/// Parse, validate and build the solver from a scene document.
+pub fn build(doc: &SceneDoc) -> Result<(FluidScene, Fluid), SceneError> {
+    let sc: FluidScene = doc.parse()?;
+    sc.run.validate(doc)?;
+    scene::validate_probes(doc, &sc.probe)?;
+    sc.fluid.validate(doc)?;
+    let probes = fluid_probes(doc, &sc.probe)?;
+    let fluid = Fluid::new(&sc.fluid, probes).map_err(|e| match e {
+        FluidError::Config { key, reason } => doc.invalid(key, reason),
+        other => doc.invalid("fluid", other.to_string()),
+    })?;
+    Ok((sc, fluid))
+}
+
+/// The fluid participant.
+#[derive(Default)]
+pub struct FluidParticipant {
+    fluid: Option<Fluid>,
+    checkpoint: Option<FluidState>,
+    threads: Option<rayon::ThreadPool>,
+}
+
+fn numerical(e: FluidError) -> ParticipantError {
+    match e {
+        FluidError::Config { .. } => ParticipantError::config(e.to_string()),
+        FluidError::State(_) => ParticipantError::state(e.to_string()),
+        _ => ParticipantError::numerical(e.to_string()),
+    }
+}
+
+impl FluidParticipant {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn fluid(&mut self) -> Result<&mut Fluid, ParticipantError> {
+        self.fluid
+            .as_mut()
+            .ok_or_else(|| ParticipantError::state("configure has not been called"))
+    }
+
+    /// The solver (after configure).
+    pub fn solver(&self) -> Option<&Fluid> {
+        self.fluid.as_ref()
+    }
+
+    fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
+        match &self.threads {
+            Some(pool) => pool.install(f),
+            None => f(),
+        }
+    }
+
+    fn mesh(fluid: &mut Fluid) -> InterfaceMesh {
+        let points = fluid.interface_points();
+        let p = &fluid.params;
+        let area = if p.dim == 3 { p.l0 * p.l0 } else { p.l0 };
+        InterfaceMesh {
+            normals: vec![p.normal; points.len()],
+            areas: vec![area; points.len()],
+            points,
+        }
+    }
+}
+
+fn vec3(values: &[f64], n: usize, name: &str) -> Result<Vec<[f64; 3]>, ParticipantError> {
+    if values.len() != 3 * n {
+        return Err(ParticipantError::config(format!(
+            "field `{name}` has {} values, expected 3 × {n} interface points",
+            values.len()
+        )));
+    }
+    if !values.iter().all(|v| v.is_finite()) {
+        return Err(ParticipantError::numerical(format!(
+            "field `{name}` has a non-finite value"
+        )));
+    }
+    Ok(values.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+impl Participant for FluidParticipant {
+    fn hello(&mut self) -> HelloReply {
+        HelloReply {
+            version: PROTOCOL_VERSION,
+            role: Role::Fluid,
+            name: format!("fluid-node {}", env!("CARGO_PKG_VERSION")),
+            capabilities: vec!["checkpoint".into(), "save_state".into(), "snapshot".into()],
+        }
+    }
+
+    fn configure(&mut self, req: &Configure) -> Result<ConfigureReply, ParticipantError> {
+        let doc = SceneDoc::from_text("<configure>", &req.scene, &[])
+            .map_err(|e| ParticipantError::config(e.to_string()))?;
+        if req.threads > 0 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(req.threads as usize)
+                .build()
+                .map_err(|e| ParticipantError::config(format!("thread pool: {e}")))?;
+            self.threads = Some(pool);
+        }
+        let (_, mut fluid) = self
+            .install(|| build(&doc))
+            .map_err(|e| ParticipantError::config(e.to_string()))?;
+        let mesh = Self::mesh(&mut fluid);
+        let probes = fluid.probe_columns();
+        let dt_max = fluid.params.dt_max;
+        self.fluid = Some(fluid);
+        self.checkpoint = None;
+        Ok(ConfigureReply {
+            version: PROTOCOL_VERSION,
+            mesh,
+            probes,
+            dt_max,
+        })
+    }
+
+    fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let s = self.fluid()?.state().clone();
+        self.checkpoint = Some(s);
+        Ok(())
+    }
+
+    fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let s = self
+            .checkpoint
+            .clone()
+            .ok_or_else(|| ParticipantError::state("read_checkpoint without write_checkpoint"))?;
+        self.fluid()?.set_state(s).map_err(numerical)
+    }
+
+    fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        let pool = self.threads.take();
+        let out = {
+            let fluid = self.fluid()?;
+            let run = |fluid: &mut Fluid| advance_impl(fluid, req);
+            match &pool {
+                Some(p) => p.install(|| run(fluid)),
+                None => run(fluid),
+            }
+        };
+        self.threads = pool;
+        out
+    }
+
+    fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
+        let fluid = self.fluid()?;
+        let s = fluid.state();
+        let idx: Vec<usize> = (0..s.pos.len())
+            .filter(|&i| s.kind[i] == Kind::Fluid)
+            .collect();
+        let points = idx.iter().map(|&i| s.pos[i]).collect();
+        let pressure = idx.iter().map(|&i| s.pressure[i]).collect();
+        let velocity = idx.iter().flat_map(|&i| s.vel[i]).collect();
+        Ok(Snapshot {
+            version: PROTOCOL_VERSION,
+            t: s.t,
+            points,
+            quads: vec![],
+            scalars: vec![
+                Field::new("pressure", 1, pressure),
+                Field::new("velocity", 3, velocity),
+            ],
+        })
+    }
+
+    fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
+        let fluid = self.fluid()?;
+        rmp_serde::to_vec_named(fluid.state())
+            .map_err(|e| ParticipantError::new(proto::ErrorKind::Internal, e.to_string()))
+    }
+
+    fn load_state(&mut self, bytes: &[u8]) -> Result<(), ParticipantError> {
+        let s: FluidState = rmp_serde::from_slice(bytes)
+            .map_err(|e| ParticipantError::state(format!("cannot decode fluid state: {e}")))?;
+        self.fluid()?.set_state(s).map_err(numerical)
+    }
+
+    fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        let fluid = self.fluid()?;
+        let s = fluid.state();
+        let mean_it = if s.ppe_solves > 0 {
+            s.ppe_iterations as f64 / s.ppe_solves as f64
+        } else {
+            0.0
+        };
+        Ok(FinalizeReply {
+            version: PROTOCOL_VERSION,
+            summary: vec![
+                ("steps".into(), s.step as f64),
+                ("particles_fluid".into(), fluid.count(Kind::Fluid) as f64),
+                ("particles_total".into(), fluid.len() as f64),
+                ("mean_ppe_iterations".into(), mean_it),
+            ],
+        })
+    }
+}
+
+fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+    if !(req.dt.is_finite() && req.dt > 0.0) {
+        return Err(ParticipantError::config(format!(
+            "window dt = {} is not positive",
+            req.dt
+        )));
+    }
+    let t = fluid.state().t;
+    if (req.t - t).abs() > 1e-9 * req.dt.max(1e-12) + 1e-12 * t.abs() {
+        return Err(ParticipantError::state(format!(
+            "advance from t = {} but the fluid is at t = {t}",
+            req.t
+        )));
+    }
+    let ni = fluid.params.n_interface;
+    let disp = field(&req.fields, "displacement")
+        .map(|f| vec3(&f.values, ni, "displacement"))
+        .transpose()?;
+    let vel = field(&req.fields, "velocity")
+        .map(|f| vec3(&f.values, ni, "velocity"))
+        .transpose()?;
+    // Displacement without velocity: the velocity is the mean over the window.
+    let vel = match (&disp, vel) {
+        (Some(d), None) => Some(
+            d.iter()
+                .zip(&fluid.state().patch_disp)
+                .map(|(e, s)| {
+                    [
+                        (e[0] - s[0]) / req.dt,
+                        (e[1] - s[1]) / req.dt,
+                        (e[2] - s[2]) / req.dt,
+                    ]
+                })
+                .collect::<Vec<_>>(),
+        ),
+        (None, Some(_)) => {
+            return Err(ParticipantError::config(
+                "field `velocity` given without `displacement`",
+            ))
+        }
+        (_, v) => v,
+    };
+    let patch = match (&disp, &vel) {
+        (Some(d), Some(v)) => Some((d.as_slice(), v.as_slice())),
+        _ => None,
+    };
+    let (mut iters, mut maxit) = (0u64, 0u32);
+    let mut unconverged = 0u32;
+    let substeps = fluid
+        .advance_to(req.t + req.dt, patch, |st| {
+            iters += st.ppe_iterations as u64;
+            maxit = maxit.max(st.ppe_iterations);
+            unconverged += (!st.ppe_converged) as u32;
+        })
+        .map_err(numerical)?;
+    let pressure = fluid.interface_pressure();
+    let probes = fluid.probe_values();
+    Ok(AdvanceReply {
+        version: PROTOCOL_VERSION,
+        fields: vec![Field::new("pressure", 1, pressure)],
+        dt_next: fluid.dt_allowed(),
+        probes,
+        substeps,
+        stats: vec![
+            (
+                "ppe_iterations".into(),
+                if substeps > 0 {
+                    iters as f64 / substeps as f64
+                } else {
+                    0.0
+                },
+            ),
+            ("ppe_iterations_max".into(), maxit as f64),
+            ("ppe_unconverged_steps".into(), unconverged as f64),
+        ],
+    })
+}

@@ -1,0 +1,1005 @@
+//! The MPS projection step (paper §2.1):
+//!
+//! 1. neighbour lists at r^n (one search per step, radius max(re));
+//! 2. V* = V^n + Δt (ν ∇²V^n + g) (Laplacian eq. 4; loop skipped when ν = 0),
+//!    r* = r^n + Δt V*; flexible-patch particles moved to their prescribed
+//!    position and velocity at t + Δt;
+//! 3. n*, ∇·V* (eq. 3) and the neighbour asymmetry F at r*; free surface where
+//!    n* < β n0 or |F| > α |F|₀ (Zhang & Wan); P = 0 there (Dirichlet);
+//! 4. PPE eq. 6 with the Laplacian eq. 4 on fluid and wall particles that are
+//!    not on the surface, −∇² assembled as an SPD CSR matrix, solved by
+//!    Jacobi-PCG warm-started from P^n;
+//! 5. negative pressure clamped (switchable); dummies take their wall parent's P;
+//! 6. ∇P by eq. 2 in the stabilized form (P_j − P̂_i), P̂_i the neighbourhood
+//!    minimum (or eq. 2 as printed, switchable); V^{n+1} = V* − Δt/ρ ∇P,
+//!    r^{n+1} = r* + Δt (V^{n+1} − V*);
+//! 7. collision safeguard for pairs closer than α_c l0 (switchable);
+//! 8. checks: NaN, a fluid particle through a wall → error naming the step and particle.
+//!
+//! [`FluidState`] holds everything that evolves; [`Fluid`] adds parameters
+//! and scratch. A checkpoint is a copy of the state; a restart from it
+//! reproduces the run bit for bit (no order-dependent parallel float sums).
+
+use crate::config::{gravity, Face, FluidSection, GradientForm};
+use crate::geometry::{generate, Kind, NONE};
+use crate::kernel::{reference, Reference};
+use crate::neighbors::{CellGrid, Neighbors, CHUNK};
+use crate::ppe::{pcg_jacobi, CgWork, ChunkCsr, Matrix};
+use crate::probes::{FluidProbe, ProbeSet};
+use crate::FluidError;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// Everything that evolves (a checkpoint is a copy of this).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct FluidState {
+    pub t: f64,
+    pub step: u64,
+    pub pos: Vec<[f64; 3]>,
+    pub vel: Vec<[f64; 3]>,
+    pub pressure: Vec<f64>,
+    pub kind: Vec<Kind>,
+    /// Stable particle id (index at generation).
+    pub id: Vec<u32>,
+    /// Dummy: id of its wall parent; others: own id.
+    pub parent: Vec<u32>,
+    /// Interface index for flexible-patch particles, else `u32::MAX`.
+    pub patch: Vec<u32>,
+    /// Rest position (used for patch particles).
+    pub rest: Vec<[f64; 3]>,
+    /// Current patch displacement and velocity per interface point.
+    pub patch_disp: Vec<[f64; 3]>,
+    pub patch_vel: Vec<[f64; 3]>,
+    /// Low-pass filter state per probe column (NaN: not started).
+    pub filters: Vec<f64>,
+    /// Sum of PPE iterations and number of solves so far.
+    pub ppe_iterations: u64,
+    pub ppe_solves: u64,
+}
+
+/// Derived parameters.
+#[derive(Clone, Debug)]
+pub struct Params {
+    pub dim: usize,
+    pub l0: f64,
+    pub rho: f64,
+    pub nu: f64,
+    pub g: [f64; 3],
+    pub dt_max: f64,
+    pub courant: Option<f64>,
+    /// Number density / gradient / divergence radius constants.
+    pub rn: Reference,
+    /// Laplacian radius constants.
+    pub rl: Reference,
+    pub gamma: f64,
+    pub tol: f64,
+    pub max_iter: u32,
+    pub beta: f64,
+    pub alpha: f64,
+    pub clamp: bool,
+    pub collision: bool,
+    pub coll_dist: f64,
+    pub coll_e: f64,
+    pub gradient: GradientForm,
+    pub reorder: u32,
+    /// Tank inner box.
+    pub lo: [f64; 3],
+    pub hi: [f64; 3],
+    pub layers: u32,
+    pub face: Option<Face>,
+    /// Interface normal (into the fluid).
+    pub normal: [f64; 3],
+    pub n_interface: usize,
+}
+
+/// Statistics of one step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepStats {
+    pub dt: f64,
+    pub ppe_iterations: u32,
+    pub ppe_residual: f64,
+    pub ppe_converged: bool,
+    pub ppe_rows: usize,
+    pub surface: usize,
+    /// Wall-clock seconds: neighbour search, explicit part, PPE assembly, PPE solve, correction.
+    pub time_search: f64,
+    pub time_explicit: f64,
+    pub time_assemble: f64,
+    pub time_solve: f64,
+    pub time_correct: f64,
+}
+
+impl StepStats {
+    pub fn total_time(&self) -> f64 {
+        self.time_search
+            + self.time_explicit
+            + self.time_assemble
+            + self.time_solve
+            + self.time_correct
+    }
+}
+
+/// Solver scratch (rebuilt from the state; never part of a checkpoint).
+#[derive(Default)]
+struct Scratch {
+    valid: bool,
+    index_of: Vec<u32>,
+    parent_idx: Vec<u32>,
+    grid: CellGrid,
+    nbrs: Neighbors,
+    pstar: Vec<[f64; 3]>,
+    vstar: Vec<[f64; 3]>,
+    pos_new: Vec<[f64; 3]>,
+    vel_new: Vec<[f64; 3]>,
+    p_new: Vec<f64>,
+    /// 1 = free surface (Dirichlet), 0 = PPE row (fluid/wall), 2 = dummy.
+    surface: Vec<u8>,
+    rhs: Vec<f64>,
+    row_of: Vec<u32>,
+    mat: Matrix,
+    b: Vec<f64>,
+    x: Vec<f64>,
+    cg: CgWork,
+}
+
+/// The MPS solver: parameters, state, scratch, probes.
+pub struct Fluid {
+    pub params: Params,
+    state: FluidState,
+    scratch: Scratch,
+    probes: ProbeSet,
+}
+
+#[inline(always)]
+fn sub(a: &[f64; 3], b: &[f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline(always)]
+fn dot3(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// W(r) from r² (eq. 1): 0 outside re.
+#[inline(always)]
+fn w2(r2: f64, re: f64, re2: f64) -> (f64, f64) {
+    if r2 < re2 {
+        let r = r2.sqrt();
+        (re / (0.85 * r + 0.15 * re) - 1.0, r)
+    } else {
+        (0.0, 0.0)
+    }
+}
+
+impl Fluid {
+    /// Build from a validated `[fluid]` section and the scene's fluid probes.
+    pub fn new(f: &FluidSection, probes: Vec<FluidProbe>) -> Result<Self, FluidError> {
+        let dim = f.dim();
+        if dim != 2 && dim != 3 {
+            return Err(FluidError::config("fluid.dimension", "must be 2 or 3"));
+        }
+        let l0 = f.spacing;
+        let gen = generate(f);
+        let (lo, _) = f.tank_box();
+        let mut hi = lo;
+        for a in 0..dim {
+            hi[a] = lo[a] + gen.cells[a] as f64 * l0;
+        }
+        let face = f
+            .tank
+            .flexible_wall
+            .as_deref()
+            .and_then(|s| Face::parse(s, dim));
+        let normal = match face {
+            Some(fc) => {
+                let (a, max) = fc.axis_side();
+                let mut nrm = [0.0; 3];
+                nrm[a] = if max { -1.0 } else { 1.0 };
+                nrm
+            }
+            None => [0.0; 3],
+        };
+        let params = Params {
+            dim,
+            l0,
+            rho: f.density,
+            nu: f.viscosity,
+            g: gravity(f),
+            dt_max: f.dt,
+            courant: f.courant,
+            rn: reference(dim, l0, f.kernel.re_density * l0),
+            rl: reference(dim, l0, f.kernel.re_laplacian * l0),
+            gamma: f.ppe.gamma,
+            tol: f.ppe.tolerance,
+            max_iter: f.ppe.max_iterations,
+            beta: f.surface.beta,
+            alpha: f.surface.alpha,
+            clamp: f.stabilization.clamp_negative_pressure,
+            collision: f.stabilization.collision,
+            coll_dist: f.stabilization.collision_distance * l0,
+            coll_e: f.stabilization.collision_restitution,
+            gradient: f.stabilization.gradient,
+            reorder: f.reorder_interval,
+            lo,
+            hi,
+            layers: f.tank.wall_layers,
+            face,
+            normal,
+            n_interface: gen.n_interface,
+        };
+        let n = gen.pos.len();
+        let probes = ProbeSet::new(probes, &gen, &params)?;
+        let state = FluidState {
+            t: 0.0,
+            step: 0,
+            pos: gen.pos.clone(),
+            vel: vec![[0.0; 3]; n],
+            pressure: vec![0.0; n],
+            kind: gen.kind.clone(),
+            id: (0..n as u32).collect(),
+            parent: gen.parent.clone(),
+            patch: gen.patch.clone(),
+            rest: gen.pos,
+            patch_disp: vec![[0.0; 3]; gen.n_interface],
+            patch_vel: vec![[0.0; 3]; gen.n_interface],
+            filters: vec![f64::NAN; probes.columns().len()],
+            ppe_iterations: 0,
+            ppe_solves: 0,
+        };
+        Ok(Self {
+            params,
+            state,
+            scratch: Scratch::default(),
+            probes,
+        })
+    }
+
+    pub fn state(&self) -> &FluidState {
+        &self.state
+    }
+
+    /// Replace the state (a checkpoint or a loaded restart file).
+    pub fn set_state(&mut self, s: FluidState) -> Result<(), FluidError> {
+        let n = self.state.pos.len();
+        let ok = s.pos.len() == n
+            && s.vel.len() == n
+            && s.pressure.len() == n
+            && s.kind.len() == n
+            && s.id.len() == n
+            && s.parent.len() == n
+            && s.patch.len() == n
+            && s.rest.len() == n
+            && s.patch_disp.len() == self.params.n_interface
+            && s.patch_vel.len() == self.params.n_interface
+            && s.filters.len() == self.state.filters.len()
+            && s.id.iter().all(|&i| (i as usize) < n);
+        if !ok {
+            return Err(FluidError::State(
+                "the state does not match this scene (particle or probe counts differ)".into(),
+            ));
+        }
+        self.state = s;
+        self.scratch.valid = false;
+        Ok(())
+    }
+
+    /// Largest distance of a fluid particle from its initial position, m.
+    pub fn max_fluid_displacement(&self) -> f64 {
+        let s = &self.state;
+        (0..s.pos.len())
+            .into_par_iter()
+            .filter(|&i| s.kind[i] == Kind::Fluid)
+            .map(|i| {
+                let d = sub(&s.pos[i], &s.rest[i]);
+                dot3(&d, &d).sqrt()
+            })
+            .reduce(|| 0.0, f64::max)
+    }
+
+    pub fn count(&self, kind: Kind) -> usize {
+        self.state.kind.iter().filter(|&&k| k == kind).count()
+    }
+
+    pub fn len(&self) -> usize {
+        self.state.pos.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.state.pos.is_empty()
+    }
+
+    /// Names of the probe columns (raw, then `_filtered` where requested).
+    pub fn probe_columns(&self) -> Vec<String> {
+        self.probes.columns()
+    }
+
+    /// Probe values at the current state, in the order of [`Self::probe_columns`].
+    pub fn probe_values(&mut self) -> Vec<f64> {
+        self.ensure_index();
+        self.probes
+            .values(&self.state, &self.params, &self.scratch.index_of)
+    }
+
+    /// The largest step allowed now: `dt`, or min(dt, C l0 / max|u|).
+    pub fn dt_allowed(&self) -> f64 {
+        match self.params.courant {
+            None => self.params.dt_max,
+            Some(c) => {
+                let s = &self.state;
+                let umax2 = s
+                    .vel
+                    .par_iter()
+                    .zip(s.kind.par_iter())
+                    .map(|(v, k)| if *k == Kind::Fluid { dot3(v, v) } else { 0.0 })
+                    .reduce(|| 0.0, f64::max);
+                let umax = umax2.sqrt();
+                if umax > 0.0 {
+                    (c * self.params.l0 / umax).min(self.params.dt_max)
+                } else {
+                    self.params.dt_max
+                }
+            }
+        }
+    }
+
+    /// Interface points (patch wall particles) at the current state, by interface index.
+    pub fn interface_points(&mut self) -> Vec<[f64; 3]> {
+        let mut out = vec![[0.0; 3]; self.params.n_interface];
+        let s = &self.state;
+        for i in 0..s.pos.len() {
+            if s.kind[i] == Kind::Wall && s.patch[i] != NONE {
+                out[s.patch[i] as usize] = s.pos[i];
+            }
+        }
+        out
+    }
+
+    /// Pressure of each interface particle, Pa.
+    pub fn interface_pressure(&self) -> Vec<f64> {
+        let mut out = vec![0.0; self.params.n_interface];
+        let s = &self.state;
+        for i in 0..s.pos.len() {
+            if s.kind[i] == Kind::Wall && s.patch[i] != NONE {
+                out[s.patch[i] as usize] = s.pressure[i];
+            }
+        }
+        out
+    }
+
+    fn ensure_index(&mut self) {
+        if self.scratch.valid {
+            return;
+        }
+        let s = &self.state;
+        let n = s.pos.len();
+        let sc = &mut self.scratch;
+        sc.index_of.resize(n, 0);
+        for (i, &id) in s.id.iter().enumerate() {
+            sc.index_of[id as usize] = i as u32;
+        }
+        sc.parent_idx.resize(n, 0);
+        for i in 0..n {
+            sc.parent_idx[i] = sc.index_of[s.parent[i] as usize];
+        }
+        sc.valid = true;
+    }
+
+    /// The grid box: the tank with its walls, up to twice its height.
+    fn grid_box(&self) -> ([f64; 3], [f64; 3]) {
+        let p = &self.params;
+        let m = (p.layers as f64 + 1.0) * p.l0;
+        let mut lo = p.lo;
+        let mut hi = p.hi;
+        let up = p.dim - 1;
+        for a in 0..p.dim {
+            lo[a] -= m;
+            hi[a] += m;
+        }
+        hi[up] += p.hi[up] - p.lo[up];
+        (lo, hi)
+    }
+
+    /// Reorder particles by cell (locality).
+    fn reorder(&mut self) {
+        let (lo, hi) = self.grid_box();
+        let h = self.params.rn.re.max(self.params.rl.re);
+        let grid = CellGrid::new(lo, hi, h, self.params.dim);
+        let s = &mut self.state;
+        let keys: Vec<u32> = s.pos.par_iter().map(|p| grid.key(p)).collect();
+        let mut perm: Vec<u32> = (0..s.pos.len() as u32).collect();
+        perm.par_sort_by_key(|&i| keys[i as usize]);
+        fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, perm: &[u32]) {
+            let out: Vec<T> = perm.par_iter().map(|&i| v[i as usize]).collect();
+            *v = out;
+        }
+        apply(&mut s.pos, &perm);
+        apply(&mut s.vel, &perm);
+        apply(&mut s.pressure, &perm);
+        apply(&mut s.kind, &perm);
+        apply(&mut s.id, &perm);
+        apply(&mut s.parent, &perm);
+        apply(&mut s.patch, &perm);
+        apply(&mut s.rest, &perm);
+        self.scratch.valid = false;
+    }
+
+    /// One time step of size `dt`. `patch_end`: displacement and velocity of
+    /// each interface point at t + dt (None: the patch keeps its state).
+    pub fn step(
+        &mut self,
+        dt: f64,
+        patch_end: Option<(&[[f64; 3]], &[[f64; 3]])>,
+    ) -> Result<StepStats, FluidError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(FluidError::State(format!("time step {dt} is not positive")));
+        }
+        let mut st = StepStats {
+            dt,
+            ..Default::default()
+        };
+        if let Some((d, v)) = patch_end {
+            let ni = self.params.n_interface;
+            if d.len() != ni || v.len() != ni {
+                return Err(FluidError::State(format!(
+                    "patch fields have {} / {} points, the interface has {ni}",
+                    d.len(),
+                    v.len()
+                )));
+            }
+            self.state.patch_disp.copy_from_slice(d);
+            self.state.patch_vel.copy_from_slice(v);
+        }
+        let t0 = Instant::now();
+        if self.params.reorder > 0 && self.state.step % self.params.reorder as u64 == 0 {
+            self.reorder();
+        }
+        self.ensure_index();
+        let (glo, ghi) = self.grid_box();
+        let p = self.params.clone();
+        let h = p.rn.re.max(p.rl.re);
+        let dim = p.dim;
+        let df = dim as f64;
+        {
+            let sc = &mut self.scratch;
+            if sc.grid.lo != glo || sc.grid.dims == [0; 3] || sc.grid.inv_h != 1.0 / h {
+                sc.grid = CellGrid::new(glo, ghi, h, dim);
+            }
+            sc.grid.bin(&self.state.pos);
+            let kind = &self.state.kind;
+            sc.nbrs.build(&sc.grid, &self.state.pos, h, dim, |i| {
+                kind[i] != Kind::Dummy
+            });
+        }
+        st.time_search = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+
+        let s = &self.state;
+        let sc = &mut self.scratch;
+        let n = s.pos.len();
+        sc.vstar.resize(n, [0.0; 3]);
+        sc.pstar.resize(n, [0.0; 3]);
+        // 2. Explicit part: V*, r*.
+        let (re_l, re_l2) = (p.rl.re, p.rl.re * p.rl.re);
+        let c_lap = 2.0 * df / (p.rl.n0 * p.rl.lambda);
+        let nbrs = &sc.nbrs;
+        let visc = p.nu > 0.0;
+        sc.vstar
+            .par_iter_mut()
+            .zip(sc.pstar.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (vs, ps))| match s.kind[i] {
+                Kind::Fluid => {
+                    let vi = s.vel[i];
+                    let mut acc = p.g;
+                    if visc {
+                        let pi = s.pos[i];
+                        let mut lap = [0.0; 3];
+                        for &j in nbrs.of(i) {
+                            let j = j as usize;
+                            let d = sub(&s.pos[j], &pi);
+                            let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
+                            let vj = s.vel[j];
+                            for a in 0..3 {
+                                lap[a] += (vj[a] - vi[a]) * w;
+                            }
+                        }
+                        for a in 0..3 {
+                            acc[a] += p.nu * c_lap * lap[a];
+                        }
+                    }
+                    for a in 0..3 {
+                        vs[a] = vi[a] + dt * acc[a];
+                        ps[a] = s.pos[i][a] + dt * vs[a];
+                    }
+                }
+                _ => {
+                    let k = s.patch[i];
+                    if k != NONE {
+                        let d = s.patch_disp[k as usize];
+                        let r = s.rest[i];
+                        *ps = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
+                        *vs = s.patch_vel[k as usize];
+                    } else {
+                        *ps = s.pos[i];
+                        *vs = s.vel[i];
+                    }
+                }
+            });
+
+        // 3. Number density, divergence, asymmetry → surface flags and source.
+        let (re_n, re_n2) = (p.rn.re, p.rn.re * p.rn.re);
+        let n0 = p.rn.n0;
+        let tiny = 1e-12 * p.l0 * p.l0;
+        let f_lim = p.alpha * p.rn.f0;
+        let use_f = p.alpha > 0.0;
+        let src_div = (1.0 - p.gamma) * p.rho / dt * df / n0;
+        let src_n = p.gamma * p.rho / (dt * dt) / n0;
+        sc.surface.resize(n, 0);
+        sc.rhs.resize(n, 0.0);
+        let pstar = &sc.pstar;
+        let vstar = &sc.vstar;
+        sc.surface
+            .par_iter_mut()
+            .zip(sc.rhs.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (surf, rhs))| {
+                if s.kind[i] == Kind::Dummy {
+                    *surf = 2;
+                    *rhs = 0.0;
+                    return;
+                }
+                let pi = pstar[i];
+                let vi = vstar[i];
+                let is_wall = s.kind[i] == Kind::Wall;
+                let mut wet = false;
+                let (mut nd, mut div) = (0.0, 0.0);
+                let mut f = [0.0; 3];
+                for &j in nbrs.of(i) {
+                    let j = j as usize;
+                    let d = sub(&pstar[j], &pi);
+                    let r2 = dot3(&d, &d);
+                    let (w, r) = w2(r2, re_n, re_n2);
+                    if w > 0.0 {
+                        nd += w;
+                        wet |= s.kind[j] == Kind::Fluid;
+                        if r2 > tiny {
+                            let dv = sub(&vstar[j], &vi);
+                            div += dot3(&dv, &d) / r2 * w;
+                            let k = w / r;
+                            f[0] -= d[0] * k;
+                            f[1] -= d[1] * k;
+                            f[2] -= d[2] * k;
+                        }
+                    }
+                }
+                let fmag = dot3(&f, &f).sqrt() * df / n0;
+                // Fluid: number density or asymmetry (Zhang & Wan). Wall:
+                // a PPE row whenever fluid is within reach, so that thin
+                // films are still pushed off the wall.
+                let is_surf = if is_wall {
+                    !wet
+                } else {
+                    nd < p.beta * n0 || (use_f && fmag > f_lim)
+                };
+                *surf = is_surf as u8;
+                *rhs = src_div * div - src_n * (nd - n0);
+            });
+        st.time_explicit = t1.elapsed().as_secs_f64();
+        let t2 = Instant::now();
+
+        // 4. Assemble −∇² (eq. 4) over PPE rows; Dirichlet P = 0 on the surface.
+        sc.row_of.resize(n, NONE);
+        let mut rows = 0u32;
+        for i in 0..n {
+            if sc.surface[i] == 0 {
+                sc.row_of[i] = rows;
+                rows += 1;
+            } else {
+                sc.row_of[i] = NONE;
+            }
+        }
+        let nrows = rows as usize;
+        st.ppe_rows = nrows;
+        st.surface = sc.surface.iter().filter(|&&v| v == 1).count();
+        let nchunks = n.div_ceil(CHUNK);
+        let mat = &mut sc.mat;
+        mat.n = nrows;
+        mat.diag.resize(nrows, 0.0);
+        mat.chunks.resize_with(nchunks, ChunkCsr::default);
+        sc.b.resize(nrows, 0.0);
+        sc.x.resize(nrows, 0.0);
+        {
+            let row_of = &sc.row_of;
+            let surface = &sc.surface;
+            let rhs = &sc.rhs;
+            // Row ranges of the chunks.
+            let mut row0s = Vec::with_capacity(nchunks);
+            for c in 0..nchunks {
+                let i0 = c * CHUNK;
+                let r0 = (i0..n)
+                    .map(|i| row_of[i])
+                    .find(|&r| r != NONE)
+                    .unwrap_or(rows);
+                row0s.push(r0 as usize);
+            }
+            let diag_parts: Vec<Vec<(f64, f64, f64)>> = mat
+                .chunks
+                .par_iter_mut()
+                .enumerate()
+                .map(|(c, ch)| {
+                    let i0 = c * CHUNK;
+                    let i1 = (i0 + CHUNK).min(n);
+                    ch.row0 = row0s[c];
+                    ch.start.clear();
+                    ch.col.clear();
+                    ch.val.clear();
+                    ch.start.push(0);
+                    let mut dg = Vec::new();
+                    for i in i0..i1 {
+                        if row_of[i] == NONE {
+                            continue;
+                        }
+                        let pi = pstar[i];
+                        let mut diag = 0.0;
+                        for &j in nbrs.of(i) {
+                            let ju = j as usize;
+                            if s.kind[ju] == Kind::Dummy {
+                                continue;
+                            }
+                            let d = sub(&pstar[ju], &pi);
+                            let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
+                            if w > 0.0 {
+                                let a = c_lap * w;
+                                diag += a;
+                                if surface[ju] == 0 {
+                                    ch.col.push(row_of[ju]);
+                                    ch.val.push(-a);
+                                }
+                            }
+                        }
+                        ch.start.push(ch.col.len() as u32);
+                        dg.push((diag, -rhs[i], s.pressure[i]));
+                    }
+                    dg
+                })
+                .collect();
+            let mut r = 0;
+            for part in diag_parts {
+                for (d, b, x) in part {
+                    mat.diag[r] = d;
+                    sc.b[r] = b;
+                    sc.x[r] = x;
+                    r += 1;
+                }
+            }
+        }
+        st.time_assemble = t2.elapsed().as_secs_f64();
+        let t3 = Instant::now();
+        let res = pcg_jacobi(&sc.mat, &sc.b, &mut sc.x, p.tol, p.max_iter, &mut sc.cg);
+        st.ppe_iterations = res.iterations;
+        st.ppe_residual = res.relative_residual;
+        st.ppe_converged = res.converged;
+        st.time_solve = t3.elapsed().as_secs_f64();
+        let t4 = Instant::now();
+
+        // 5. Pressure: PPE rows, 0 on the surface, dummies from their parent.
+        let state = &self.state;
+        sc.p_new.resize(n, 0.0);
+        {
+            let row_of = &sc.row_of;
+            let x = &sc.x;
+            let clamp = p.clamp;
+            let parent = &sc.parent_idx;
+            let kind = &state.kind;
+            let value = |i: usize| -> f64 {
+                let r = row_of[i];
+                if r == NONE {
+                    0.0
+                } else if clamp {
+                    x[r as usize].max(0.0)
+                } else {
+                    x[r as usize]
+                }
+            };
+            sc.p_new.par_iter_mut().enumerate().for_each(|(i, pr)| {
+                *pr = if kind[i] == Kind::Dummy {
+                    value(parent[i] as usize)
+                } else {
+                    value(i)
+                };
+            });
+        }
+
+        // 6. Pressure gradient (eq. 2), velocity and position correction.
+        sc.pos_new.resize(n, [0.0; 3]);
+        sc.vel_new.resize(n, [0.0; 3]);
+        let pres = &sc.p_new;
+        let kind = &state.kind;
+        let gcoef = df / n0;
+        let min_form = p.gradient == GradientForm::Min;
+        let k_dt = dt / p.rho;
+        sc.pos_new
+            .par_iter_mut()
+            .zip(sc.vel_new.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (pn, vn))| {
+                if kind[i] != Kind::Fluid {
+                    *pn = pstar[i];
+                    *vn = vstar[i];
+                    return;
+                }
+                let pi = pstar[i];
+                let nb = nbrs.of(i);
+                let phat = if min_form {
+                    let mut m = pres[i];
+                    for &j in nb {
+                        let j = j as usize;
+                        let d = sub(&pstar[j], &pi);
+                        if dot3(&d, &d) < re_n2 {
+                            m = m.min(pres[j]);
+                        }
+                    }
+                    m
+                } else {
+                    -pres[i]
+                };
+                let mut g = [0.0; 3];
+                for &j in nb {
+                    let j = j as usize;
+                    let d = sub(&pstar[j], &pi);
+                    let r2 = dot3(&d, &d);
+                    let (w, _) = w2(r2, re_n, re_n2);
+                    if w > 0.0 && r2 > tiny {
+                        let k = (pres[j] - phat) / r2 * w;
+                        g[0] += d[0] * k;
+                        g[1] += d[1] * k;
+                        g[2] += d[2] * k;
+                    }
+                }
+                for a in 0..3 {
+                    let dv = -k_dt * gcoef * g[a];
+                    vn[a] = vstar[i][a] + dv;
+                    pn[a] = pi[a] + dt * dv;
+                }
+            });
+
+        // 7. Collision safeguard (Jacobi style: reads the corrected velocities, writes new ones).
+        if p.collision {
+            let cd2 = p.coll_dist * p.coll_dist;
+            let e1 = 1.0 + p.coll_e;
+            let pos_new = &sc.pos_new;
+            let vel_new = &sc.vel_new;
+            let fixes: Vec<(usize, [f64; 3])> = (0..n)
+                .into_par_iter()
+                .filter(|&i| kind[i] == Kind::Fluid)
+                .filter_map(|i| {
+                    let pi = pos_new[i];
+                    let vi = vel_new[i];
+                    let mut dvi = [0.0; 3];
+                    let mut hit = false;
+                    for &j in nbrs.of(i) {
+                        let j = j as usize;
+                        let d = sub(&pos_new[j], &pi);
+                        let r2 = dot3(&d, &d);
+                        if r2 < cd2 && r2 > tiny {
+                            let r = r2.sqrt();
+                            let nrm = [d[0] / r, d[1] / r, d[2] / r];
+                            let dv = sub(&vel_new[j], &vi);
+                            let vnorm = dot3(&dv, &nrm);
+                            if vnorm < 0.0 {
+                                let m = if kind[j] == Kind::Fluid { 0.5 } else { 1.0 };
+                                for a in 0..3 {
+                                    dvi[a] += m * e1 * vnorm * nrm[a];
+                                }
+                                hit = true;
+                            }
+                        }
+                    }
+                    hit.then_some((i, dvi))
+                })
+                .collect();
+            for (i, dv) in fixes {
+                for a in 0..3 {
+                    sc.vel_new[i][a] += dv[a];
+                    sc.pos_new[i][a] += dt * dv[a];
+                }
+            }
+        }
+        st.time_correct = t4.elapsed().as_secs_f64();
+
+        // 8. Checks (NaN, wall penetration) on the new values; on error the
+        // state is left at the last good step.
+        let step = self.state.step + 1;
+        let t_new = self.state.t + dt;
+        self.check(step, t_new)?;
+        let sc = &mut self.scratch;
+        let state = &mut self.state;
+        std::mem::swap(&mut state.pos, &mut sc.pos_new);
+        std::mem::swap(&mut state.vel, &mut sc.vel_new);
+        std::mem::swap(&mut state.pressure, &mut sc.p_new);
+        state.step = step;
+        state.t = t_new;
+        state.ppe_iterations += res.iterations as u64;
+        state.ppe_solves += 1;
+        self.probes
+            .update_filters(&mut self.state, &self.params, &self.scratch.index_of, dt);
+        Ok(st)
+    }
+
+    fn check(&self, step: u64, t: f64) -> Result<(), FluidError> {
+        let s = &self.state;
+        let (pos, vel, pres) = (
+            &self.scratch.pos_new,
+            &self.scratch.vel_new,
+            &self.scratch.p_new,
+        );
+        let p = &self.params;
+        let dim = p.dim;
+        let up = dim - 1;
+        let half = 0.5 * p.l0;
+        // Flexible face: allow its outward displacement.
+        let mut out_disp = 0.0f64;
+        if let Some(fc) = p.face {
+            let (a, max) = fc.axis_side();
+            for d in &s.patch_disp {
+                out_disp = out_disp.max(if max { d[a] } else { -d[a] });
+            }
+        }
+        let bad = (0..s.pos.len()).into_par_iter().find_first(|&i| {
+            if s.kind[i] != Kind::Fluid {
+                return !(pres[i].is_finite());
+            }
+            let x = pos[i];
+            let v = vel[i];
+            if !(x.iter().chain(v.iter()).all(|c| c.is_finite()) && pres[i].is_finite()) {
+                return true;
+            }
+            escaped_face(&x, p, out_disp, half, up).is_some()
+        });
+        if let Some(i) = bad {
+            let x = pos[i];
+            let id = s.id[i];
+            if !pres[i].is_finite() {
+                return Err(FluidError::NonFinite {
+                    step,
+                    t,
+                    particle: id,
+                    what: "pressure",
+                });
+            }
+            if !x.iter().all(|c| c.is_finite()) {
+                return Err(FluidError::NonFinite {
+                    step,
+                    t,
+                    particle: id,
+                    what: "position",
+                });
+            }
+            if !vel[i].iter().all(|c| c.is_finite()) {
+                return Err(FluidError::NonFinite {
+                    step,
+                    t,
+                    particle: id,
+                    what: "velocity",
+                });
+            }
+            if let Some(face) = escaped_face(&x, p, out_disp, half, up) {
+                return Err(FluidError::Escaped {
+                    step,
+                    t,
+                    particle: id,
+                    face,
+                    position: x,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Advance to `t_end` with sub-steps of at most [`Self::dt_allowed`];
+    /// the patch moves linearly from its current state to (`disp`, `vel`)
+    /// at `t_end`. Returns the number of steps and the summed statistics.
+    pub fn advance_to(
+        &mut self,
+        t_end: f64,
+        patch_end: Option<(&[[f64; 3]], &[[f64; 3]])>,
+        mut on_step: impl FnMut(&StepStats),
+    ) -> Result<u32, FluidError> {
+        let t_start = self.state.t;
+        let (d0, v0) = (self.state.patch_disp.clone(), self.state.patch_vel.clone());
+        let mut steps = 0;
+        let eps = 1e-9 * self.params.dt_max;
+        let mut dbuf = d0.clone();
+        let mut vbuf = v0.clone();
+        while t_end - self.state.t > eps {
+            let remaining = t_end - self.state.t;
+            let mut dt = self.dt_allowed();
+            if dt >= remaining - eps {
+                dt = remaining;
+            } else if dt > 0.5 * remaining {
+                dt = 0.5 * remaining;
+            }
+            let last = dt == remaining;
+            let pe = match patch_end {
+                Some((d1, v1)) => {
+                    if d1.len() != d0.len() || v1.len() != v0.len() {
+                        return Err(FluidError::State(format!(
+                            "patch fields have {} / {} points, the interface has {}",
+                            d1.len(),
+                            v1.len(),
+                            d0.len()
+                        )));
+                    }
+                    let s = if last {
+                        1.0
+                    } else {
+                        (self.state.t + dt - t_start) / (t_end - t_start)
+                    };
+                    for k in 0..d0.len() {
+                        for a in 0..3 {
+                            dbuf[k][a] = d0[k][a] + s * (d1[k][a] - d0[k][a]);
+                            vbuf[k][a] = v0[k][a] + s * (v1[k][a] - v0[k][a]);
+                        }
+                    }
+                    Some((dbuf.as_slice(), vbuf.as_slice()))
+                }
+                None => None,
+            };
+            let st = self.step(dt, pe)?;
+            if last {
+                self.state.t = t_end;
+            }
+            on_step(&st);
+            steps += 1;
+        }
+        Ok(steps)
+    }
+}
+
+fn escaped_face(
+    x: &[f64; 3],
+    p: &Params,
+    out_disp: f64,
+    half: f64,
+    up: usize,
+) -> Option<&'static str> {
+    const MIN: [&str; 3] = ["x_min", "y_min", "z_min"];
+    const MAX: [&str; 3] = ["x_max", "y_max", "z_max"];
+    let below_top = x[up] < p.hi[up];
+    let horiz_inside = (0..p.dim)
+        .filter(|&a| a != up)
+        .all(|a| x[a] >= p.lo[a] - half && x[a] <= p.hi[a] + half + out_disp);
+    let bottom_give = match p.face {
+        Some(fc) if fc.axis_side().0 == up => out_disp,
+        _ => 0.0,
+    };
+    if x[up] < p.lo[up] - half - bottom_give && horiz_inside {
+        return Some(MIN[up]);
+    }
+    if !below_top {
+        return None;
+    }
+    for a in 0..p.dim {
+        if a == up {
+            continue;
+        }
+        let (mut lo, mut hi) = (p.lo[a] - half, p.hi[a] + half);
+        if let Some(fc) = p.face {
+            let (fa, max) = fc.axis_side();
+            if fa == a {
+                if max {
+                    hi += out_disp;
+                } else {
+                    lo -= out_disp;
+                }
+            }
+        }
+        if x[a] < lo {
+            return Some(MIN[a]);
+        }
+        if x[a] > hi {
+            return Some(MAX[a]);
+        }
+    }
+    None
+}
