@@ -1,0 +1,69 @@
+"""Self-test of structure_node.py's mechanics (no Zenoh traffic):
+python3 -m unittest deploy/external/test_structure_node.py
+
+Reference values are closed forms: simply supported beam, point load at
+mid-span, P L^3 / (48 E I); its first frequency (pi/L)^2 sqrt(EI / rho A);
+simply supported square plate, central point load, 0.01160 P a^2 / D
+(Timoshenko & Woinowsky-Krieger, table 23) and first frequency
+2 pi^2 / a^2 sqrt(D / rho h)."""
+
+import importlib.util
+import math
+import pathlib
+import unittest
+
+import msgpack
+
+_spec = importlib.util.spec_from_file_location("structure_node", pathlib.Path(__file__).with_name("structure_node.py"))
+sn = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(sn)
+
+SS = "simply_supported"
+
+
+class Mechanics(unittest.TestCase):
+    def test_beam_static_and_first_frequency(self):
+        L, E, h, rho, b = 2.0, 2e11, 0.02, 7800.0, 0.1
+        m = sn.Model(dict(kind="beam", size=[L], elements=[20], thickness=h, density=rho, youngs_modulus=E,
+                          width=b, dt=1e-3, edges=dict(u_min=SS, u_max=SS)), [], 16)
+        EI = E * b * h**3 / 12
+        w = m.W @ (m.W[10] * 100.0 / m.omega2)
+        self.assertLess(abs(w[10] / (100.0 * L**3 / (48 * EI)) - 1), 1e-6)
+        w1 = (math.pi / L) ** 2 * math.sqrt(EI / (rho * b * h))
+        self.assertLess(abs(math.sqrt(m.omega2[0]) / w1 - 1), 1e-4)
+
+    def test_plate_static_and_first_frequency(self):
+        a, h, E, nu, rho = 1.0, 0.01, 2e11, 0.3, 7800.0
+        m = sn.Model(dict(kind="plate", size=[a, a], elements=[10, 10], thickness=h, density=rho, youngs_modulus=E,
+                          poisson_ratio=nu, dt=1e-3, edges=dict(u_min=SS, u_max=SS, v_min=SS, v_max=SS)), [], 16)
+        c = 5 + 5 * 11
+        w = m.W @ (m.W[c] / m.omega2)
+        self.assertLess(abs(w[c] * m.D / a**2 / 0.01160 - 1), 1e-2)
+        w11 = 2 * math.pi**2 / a**2 * math.sqrt(m.D / (rho * h))
+        self.assertLess(abs(math.sqrt(m.omega2[0]) / w11 - 1), 1e-3)
+
+
+class Protocol(unittest.TestCase):
+    def call(self, p, verb, body):
+        reply, _ = sn.dispatch(p, verb, msgpack.packb(body))
+        return msgpack.unpackb(reply, raw=False)
+
+    def test_version_mismatch_names_both(self):
+        r = self.call(sn.StructureParticipant(4), "hello", {"version": 7, "from": "t"})
+        self.assertFalse(r["ok"])
+        self.assertEqual(r["error"]["kind"], "protocol")
+        self.assertIn("version 7", r["error"]["message"])
+        self.assertIn("version 1", r["error"]["message"])
+
+    def test_garbage_and_order(self):
+        p = sn.StructureParticipant(4)
+        reply, _ = sn.dispatch(p, "advance", b"\xc1 not msgpack")
+        self.assertEqual(msgpack.unpackb(reply)["error"]["kind"], "protocol")
+        r = self.call(p, "write_checkpoint", {"version": 1})
+        self.assertEqual(r["error"]["kind"], "state")
+        r = self.call(p, "configure", {"version": 1, "scene": "[structure]\nkind = 'disc'\n", "threads": 1})
+        self.assertEqual(r["error"]["kind"], "config")
+
+
+if __name__ == "__main__":
+    unittest.main()
