@@ -15,6 +15,8 @@ pub mod messages;
 
 #[cfg(feature = "bus")]
 pub mod bus;
+#[cfg(feature = "bus")]
+pub mod node;
 
 pub use keys::{alive_key, verb_key, Verb};
 pub use messages::*;
