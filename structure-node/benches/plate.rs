@@ -34,7 +34,11 @@ fn model() -> Model {
 
 fn bench(c: &mut Criterion) {
     let m = model();
-    eprintln!("60x60 clamped plate: {} free DOFs, nnz(K) = {}", m.nfree, m.k.len());
+    eprintln!(
+        "60x60 clamped plate: {} free DOFs, nnz(K) = {}",
+        m.nfree,
+        m.k.len()
+    );
     let mut nm = Newmark::new(&m, NewmarkParams::default()).expect("newmark");
     nm.prepare(&m, 1e-3).expect("factorize");
     let mut st = State::zeros(m.nfree);
@@ -48,7 +52,9 @@ fn bench(c: &mut Criterion) {
     let mut chol = factorize(&symbolic, &m, &m.k).expect("llt");
     eprintln!("nnz(L) = {}", chol.factor_len());
     let mut x = f.clone();
-    g.bench_function("cholesky_solve", |b| b.iter(|| chol.solve(black_box(&mut x))));
+    g.bench_function("cholesky_solve", |b| {
+        b.iter(|| chol.solve(black_box(&mut x)))
+    });
     let mut y = vec![0.0; m.nfree];
     g.bench_function("mass_matvec", |b| b.iter(|| m.m_mul(black_box(&f), &mut y)));
     g.sample_size(20);

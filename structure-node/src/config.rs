@@ -42,10 +42,11 @@ pub struct Edges {
 }
 
 /// Time function multiplying a load's `value`.
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(rename_all = "snake_case", tag = "kind", deny_unknown_fields)]
 pub enum TimeFunction {
     /// 1 at all times.
+    #[default]
     Constant,
     /// 0 before `start` (s), 1 from `start` on.
     Step {
@@ -66,12 +67,6 @@ pub enum TimeFunction {
         #[serde(default)]
         start: f64,
     },
-}
-
-impl Default for TimeFunction {
-    fn default() -> Self {
-        TimeFunction::Constant
-    }
 }
 
 impl TimeFunction {
@@ -195,6 +190,9 @@ pub struct StructureSection {
     /// Edge conditions.
     #[serde(default)]
     pub edges: Edges,
+    /// Plate element: `bfs` (conforming 16-DOF, default) or `acm` (12-DOF).
+    #[serde(default)]
+    pub element: crate::element::PlateElementKind,
     /// Applied loads (structure-only scenes; the coupler's forces add to them).
     #[serde(default)]
     pub load: Vec<LoadSpec>,
@@ -282,7 +280,7 @@ fn vec3(doc: &SceneDoc, key: &str, v: &[f64], allow2: bool) -> Result<[f64; 3], 
 
 fn unit(doc: &SceneDoc, key: &str, v: [f64; 3]) -> Result<[f64; 3], SceneError> {
     let l = dot(v, v).sqrt();
-    if !(l > 1e-12) {
+    if l.is_nan() || l <= 1e-12 {
         return Err(doc.invalid(key, "must be a non-zero vector"));
     }
     if (l - 1.0).abs() > 1e-6 {
@@ -311,6 +309,9 @@ impl StructureSection {
         pos("dt", self.dt, "time step in s")?;
         pos("width", self.width, "length in m")?;
         let is_plate = self.kind == StructureKind::Plate;
+        if !is_plate && self.element != crate::element::PlateElementKind::Bfs {
+            return Err(doc.invalid("structure.element", "applies to plates only"));
+        }
         if is_plate && !(self.poisson_ratio > -1.0 && self.poisson_ratio < 0.5) {
             return Err(doc.invalid(
                 "structure.poisson_ratio",
@@ -338,7 +339,11 @@ impl StructureSection {
         if self.size.len() != dims {
             return Err(doc.invalid(
                 "structure.size",
-                format!("a {:?} needs {dims} value(s), got {}", self.kind, self.size.len()),
+                format!(
+                    "a {:?} needs {dims} value(s), got {}",
+                    self.kind,
+                    self.size.len()
+                ),
             ));
         }
         for &s in &self.size {
@@ -356,7 +361,7 @@ impl StructureSection {
                 ),
             ));
         }
-        if self.elements.iter().any(|&e| e == 0) {
+        if self.elements.contains(&0) {
             return Err(doc.invalid("structure.elements", "must be at least 1 along each side"));
         }
         if self.elements.iter().any(|&e| e > 2000) {
@@ -375,10 +380,9 @@ impl StructureSection {
                 vec3(doc, "structure.axis_v", &self.axis_v, true)?,
             )?;
             if dot(u, v).abs() > 1e-6 {
-                return Err(doc.invalid(
-                    "structure.axis_v",
-                    "must be orthogonal to structure.axis_u",
-                ));
+                return Err(
+                    doc.invalid("structure.axis_v", "must be orthogonal to structure.axis_u")
+                );
             }
             (v, cross(u, v))
         } else {
@@ -405,7 +409,7 @@ impl StructureSection {
             }
             vec![e.u_min, e.u_max]
         };
-        let clamped = conds.iter().any(|c| *c == EdgeCondition::Clamped);
+        let clamped = conds.contains(&EdgeCondition::Clamped);
         let ss = conds
             .iter()
             .filter(|c| **c == EdgeCondition::SimplySupported)
@@ -454,10 +458,14 @@ impl StructureSection {
                     start,
                 } => {
                     if !(frequency.is_finite() && frequency > 0.0) {
-                        return Err(doc.invalid(format!("{key}.time.frequency"), "must be positive"));
+                        return Err(
+                            doc.invalid(format!("{key}.time.frequency"), "must be positive")
+                        );
                     }
                     if !(phase.is_finite() && start.is_finite()) {
-                        return Err(doc.invalid(format!("{key}.time"), "phase and start must be finite"));
+                        return Err(
+                            doc.invalid(format!("{key}.time"), "phase and start must be finite")
+                        );
                     }
                 }
                 TimeFunction::Step { start } => {

@@ -1,6 +1,6 @@
 //! `structure-node`: run a structure-only scene (`solve`) or print its lowest
-//! natural frequencies (`modes`). The Zenoh `serve` command is added with the
-//! bus glue (a further variant of [`Command`]).
+//! natural frequencies (`modes`), or serve the solver to the coupler over
+//! Zenoh (`serve`).
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
@@ -13,7 +13,11 @@ use structure_node::modal::lowest_modes;
 use structure_node::Solver;
 
 #[derive(Parser)]
-#[command(name = "structure-node", version, about = "Kirchhoff plate / Euler-Bernoulli beam FEM with Newmark-beta")]
+#[command(
+    name = "structure-node",
+    version,
+    about = "Kirchhoff plate / Euler-Bernoulli beam FEM with Newmark-beta"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -40,13 +44,68 @@ enum Command {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Serve the solver over Zenoh to the coupler.
+    Serve {
+        /// Run id (key expressions `fsi/<run>/structure/...`).
+        #[arg(long = "run-id")]
+        run_id: String,
+        /// Zenoh JSON5 configuration file (e.g. deploy/zenoh/client.json5).
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        /// Zenoh endpoint to listen on (repeatable).
+        #[arg(long)]
+        listen: Vec<String>,
+        /// Zenoh endpoint to connect to, e.g. the coupler's or a router's (repeatable).
+        #[arg(long)]
+        connect: Vec<String>,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Stop when the parent process exits (the coupler sets it for the nodes it starts).
+        #[arg(long)]
+        exit_with_parent: bool,
+    },
 }
 
 fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
     let cli = Cli::parse();
     match cli.command {
         Command::Solve { scene, out, sets } => solve(&scene, &out, &sets),
         Command::Modes { scene, count, sets } => modes(&scene, count, &sets),
+        Command::Serve {
+            run_id,
+            zenoh_config,
+            listen,
+            connect,
+            threads,
+            exit_with_parent,
+        } => {
+            if threads > 0 {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build_global()
+                    .context("thread pool")?;
+            }
+            let opts = proto::node::ServeOptions {
+                run: run_id,
+                zenoh_config,
+                listen,
+                connect,
+                exit_with_parent,
+            };
+            let participant = structure_node::participant::StructureParticipant::new();
+            let end =
+                proto::node::serve_node(Box::new(participant), proto::Role::Structure, &opts)?;
+            tracing::info!(?end, "structure node done");
+            Ok(())
+        }
     }
 }
 
@@ -61,9 +120,8 @@ fn modes(path: &Path, count: usize, sets: &[String]) -> Result<()> {
 fn write_snapshot(series: &mut PvdSeries, solver: &Solver) -> Result<()> {
     let m = &solver.model;
     let y = &solver.state.y;
-    let to3 = |v: Vec<f64>| -> Vec<[f64; 3]> {
-        v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
-    };
+    let to3 =
+        |v: Vec<f64>| -> Vec<[f64; 3]> { v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
     let disp = to3(m.nodal_vectors(y));
     let vel = to3(m.nodal_vectors(&solver.state.v));
     let vm = m.nodal_von_mises(y);

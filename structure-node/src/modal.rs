@@ -38,7 +38,7 @@ fn dense_chol(a: &[f64], n: usize) -> Option<Vec<f64>> {
         for k in 0..j {
             d -= l[j * n + k] * l[j * n + k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return None;
         }
         let d = d.sqrt();
@@ -56,9 +56,14 @@ fn dense_chol(a: &[f64], n: usize) -> Option<Vec<f64>> {
 
 /// Solve the small generalized problem A z = λ B z (row-major p×p):
 /// eigenvalues ascending and B-orthonormal vectors (column k in `z[k]`).
-fn small_gen_eig(a: &[f64], b: &[f64], p: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>), StructureError> {
-    let l = dense_chol(b, p)
-        .ok_or_else(|| StructureError::Numerical("Rayleigh–Ritz mass matrix is not positive definite".into()))?;
+fn small_gen_eig(
+    a: &[f64],
+    b: &[f64],
+    p: usize,
+) -> Result<(Vec<f64>, Vec<Vec<f64>>), StructureError> {
+    let l = dense_chol(b, p).ok_or_else(|| {
+        StructureError::Numerical("Rayleigh–Ritz mass matrix is not positive definite".into())
+    })?;
     // C = L⁻¹ A L⁻ᵀ: first W = L⁻¹ A (forward substitution on columns), then C = L⁻¹ Wᵀ.
     let fwd = |rhs: &mut [f64]| {
         for i in 0..p {
@@ -122,7 +127,9 @@ fn small_gen_eig(a: &[f64], b: &[f64], p: usize) -> Result<(Vec<f64>, Vec<Vec<f6
 pub fn lowest_modes(model: &Model, count: usize) -> Result<Modes, StructureError> {
     let n = model.nfree;
     if count == 0 {
-        return Err(StructureError::Input("mode count must be at least 1".into()));
+        return Err(StructureError::Input(
+            "mode count must be at least 1".into(),
+        ));
     }
     if count > n {
         return Err(StructureError::Input(format!(
@@ -204,10 +211,7 @@ pub fn lowest_modes(model: &Model, count: usize) -> Result<Modes, StructureError
         let converged = (0..count).all(|k| (vals[k] - prev[k]).abs() <= 1e-12 * vals[k].abs());
         prev = vals[..count].to_vec();
         if converged {
-            let omega = prev
-                .iter()
-                .map(|l| l.max(0.0).sqrt())
-                .collect();
+            let omega = prev.iter().map(|l| l.max(0.0).sqrt()).collect();
             return Ok(Modes {
                 omega,
                 shapes: x.into_iter().take(count).collect(),

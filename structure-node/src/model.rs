@@ -11,9 +11,7 @@
 use crate::config::{
     EdgeCondition, Frame, LoadKind, StructureKind, StructureSection, TimeFunction,
 };
-use crate::element::{
-    beam_element, hermite, plate_element, plate_shape, BeamElement, PlateElement, CORNERS,
-};
+use crate::element::{beam_element, hermite, plate_element_of, BeamElement, PlateElement, CORNERS};
 use crate::StructureError;
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
 use rayon::prelude::*;
@@ -36,7 +34,7 @@ pub struct Section {
 #[derive(Clone, Debug)]
 pub enum ElementMatrices {
     Plate(Box<PlateElement>),
-    Beam(BeamElement),
+    Beam(Box<BeamElement>),
 }
 
 /// A load resolved to a vector over the free DOFs and a time function.
@@ -87,7 +85,10 @@ pub fn sym_matvec(pattern: &SymbolicSparseColMat<usize>, val: &[f64], x: &[f64],
         *yj = s;
     };
     if y.len() > 4096 {
-        y.par_iter_mut().enumerate().with_min_len(1024).for_each(body);
+        y.par_iter_mut()
+            .enumerate()
+            .with_min_len(1024)
+            .for_each(body);
     } else {
         y.iter_mut().enumerate().for_each(body);
     }
@@ -136,13 +137,17 @@ impl Model {
         let bad = |m: &str| StructureError::Input(m.to_string());
         let (nu, nv, a, b) = match s.kind {
             StructureKind::Plate => (
-                *s.elements.first().ok_or_else(|| bad("structure.elements"))?,
+                *s.elements
+                    .first()
+                    .ok_or_else(|| bad("structure.elements"))?,
                 *s.elements.get(1).ok_or_else(|| bad("structure.elements"))?,
                 *s.size.first().ok_or_else(|| bad("structure.size"))?,
                 *s.size.get(1).ok_or_else(|| bad("structure.size"))?,
             ),
             StructureKind::Beam => (
-                *s.elements.first().ok_or_else(|| bad("structure.elements"))?,
+                *s.elements
+                    .first()
+                    .ok_or_else(|| bad("structure.elements"))?,
                 0,
                 *s.size.first().ok_or_else(|| bad("structure.size"))?,
                 0.0,
@@ -168,14 +173,20 @@ impl Model {
                         elements.push([n0, n0 + 1, n0 + nu + 2, n0 + nu + 1]);
                     }
                 }
-                let e = plate_element(da, db, rigidity, s.poisson_ratio, mass_density);
-                (4, nodes, elements, ElementMatrices::Plate(Box::new(e)))
+                let e =
+                    plate_element_of(s.element, da, db, rigidity, s.poisson_ratio, mass_density);
+                (
+                    s.element.dofs_per_node(),
+                    nodes,
+                    elements,
+                    ElementMatrices::Plate(Box::new(e)),
+                )
             }
             StructureKind::Beam => {
                 let nodes = (0..=nu).map(|i| frame.point(i as f64 * da, 0.0)).collect();
                 let elements = (0..nu).map(|i| [i, i + 1, 0, 0]).collect();
                 let e = beam_element(da, rigidity, mass_density);
-                (2, nodes, elements, ElementMatrices::Beam(e))
+                (2, nodes, elements, ElementMatrices::Beam(Box::new(e)))
             }
         };
         let nnodes: usize = match s.kind {
@@ -186,18 +197,18 @@ impl Model {
         let mut fixed = vec![false; nnodes * dpn];
         match s.kind {
             StructureKind::Plate => {
-                // DOF order per node: w, w_s, w_t, w_st.
+                // DOF order per node: w, w_s, w_t (, w_st for BFS).
                 let mut apply = |n: usize, c: EdgeCondition, along_t: bool| match c {
                     EdgeCondition::Free => {}
                     EdgeCondition::Clamped => {
-                        for d in 0..4 {
-                            fixed[4 * n + d] = true;
+                        for d in 0..dpn {
+                            fixed[dpn * n + d] = true;
                         }
                     }
                     EdgeCondition::SimplySupported => {
-                        fixed[4 * n] = true;
+                        fixed[dpn * n] = true;
                         // The tangential slope vanishes with w along the edge.
-                        fixed[4 * n + if along_t { 2 } else { 1 }] = true;
+                        fixed[dpn * n + if along_t { 2 } else { 1 }] = true;
                     }
                 };
                 for j in 0..=nv {
@@ -251,16 +262,14 @@ impl Model {
             })
             .collect();
         let (ke, me): (Vec<f64>, Vec<f64>) = match &element {
-            ElementMatrices::Plate(e) => (
-                e.k.iter().flatten().copied().collect(),
-                e.m.iter().flatten().copied().collect(),
-            ),
+            ElementMatrices::Plate(e) => (e.k.clone(), e.m.clone()),
             ElementMatrices::Beam(e) => (
                 e.k.iter().flatten().copied().collect(),
                 e.m.iter().flatten().copied().collect(),
             ),
         };
-        let per_elem: Vec<(Vec<Pair<usize, usize>>, Vec<f64>, Vec<f64>)> = maps
+        type Entries = (Vec<Pair<usize, usize>>, Vec<f64>, Vec<f64>);
+        let per_elem: Vec<Entries> = maps
             .par_iter()
             .map(|map| {
                 let mut idx = Vec::with_capacity(edofs * edofs);
@@ -397,10 +406,10 @@ impl Model {
             match &self.element {
                 ElementMatrices::Plate(pe) => {
                     for (ln, &n) in e.iter().enumerate() {
-                        for d in 0..4 {
+                        for d in 0..dpn {
                             let g = self.free[dpn * n + d];
                             if g != usize::MAX {
-                                f[g] += p * pe.f_unit[4 * ln + d];
+                                f[g] += p * pe.f_unit[dpn * ln + d];
                             }
                         }
                     }
@@ -447,19 +456,19 @@ impl Model {
         let (e, xi, eta) = self.locate(l[0], l[1]);
         let dpn = self.dofs_per_node;
         let nodes = self.elements[e];
-        match self.kind {
-            StructureKind::Plate => {
-                let sh = plate_shape(xi, eta, self.da, self.db);
+        match &self.element {
+            ElementMatrices::Plate(pe) => {
+                let sh = pe.shape(xi, eta);
                 for (ln, &n) in nodes.iter().enumerate() {
-                    for d in 0..4 {
+                    for d in 0..dpn {
                         let g = self.free[dpn * n + d];
                         if g != usize::MAX {
-                            out[g] += f * sh.n[4 * ln + d];
+                            out[g] += f * sh.n[dpn * ln + d];
                         }
                     }
                 }
             }
-            StructureKind::Beam => {
+            ElementMatrices::Beam(_) => {
                 let h = hermite(xi, self.da);
                 for (ln, &n) in nodes[..2].iter().enumerate() {
                     for d in 0..2 {
@@ -522,7 +531,11 @@ impl Model {
     fn element_dofs(&self, e: usize, y: &[f64]) -> [f64; 16] {
         let mut q = [0.0; 16];
         let dpn = self.dofs_per_node;
-        let npe = if self.kind == StructureKind::Plate { 4 } else { 2 };
+        let npe = if self.kind == StructureKind::Plate {
+            4
+        } else {
+            2
+        };
         for (ln, &n) in self.elements[e][..npe].iter().enumerate() {
             for d in 0..dpn {
                 let g = self.free[dpn * n + d];
@@ -537,15 +550,15 @@ impl Model {
     fn eval_element(&self, e: usize, xi: f64, eta: f64, y: &[f64]) -> PointResult {
         let q = self.element_dofs(e, y);
         let sec = &self.section;
-        match self.kind {
-            StructureKind::Plate => {
-                let sh = plate_shape(xi, eta, self.da, self.db);
+        match &self.element {
+            ElementMatrices::Plate(pe) => {
+                let sh = pe.shape(xi, eta);
                 let (mut w, mut wxx, mut wyy, mut wxy) = (0.0, 0.0, 0.0, 0.0);
-                for d in 0..16 {
-                    w += sh.n[d] * q[d];
-                    wxx += sh.xx[d] * q[d];
-                    wyy += sh.yy[d] * q[d];
-                    wxy += sh.xy[d] * q[d];
+                for (d, qd) in q.iter().enumerate().take(pe.ndof) {
+                    w += sh.n[d] * qd;
+                    wxx += sh.xx[d] * qd;
+                    wyy += sh.yy[d] * qd;
+                    wxy += sh.xy[d] * qd;
                 }
                 let dd = sec.rigidity;
                 let nu = sec.poisson_ratio;
@@ -554,19 +567,21 @@ impl Model {
                 let mxy = -dd * (1.0 - nu) * wxy;
                 let c = 6.0 / (sec.thickness * sec.thickness);
                 let (sx, sy, txy) = (c * mx, c * my, c * mxy);
-                let vm = (sx * sx - sx * sy + sy * sy + 3.0 * txy * txy).max(0.0).sqrt();
+                let vm = (sx * sx - sx * sy + sy * sy + 3.0 * txy * txy)
+                    .max(0.0)
+                    .sqrt();
                 PointResult {
                     w,
                     moments: [mx, my, mxy],
                     von_mises: vm,
                 }
             }
-            StructureKind::Beam => {
+            ElementMatrices::Beam(_) => {
                 let h = hermite(xi, self.da);
                 let (mut w, mut wxx) = (0.0, 0.0);
-                for d in 0..4 {
-                    w += h.n[d] * q[d];
-                    wxx += h.d2[d] * q[d];
+                for (d, qd) in q.iter().enumerate().take(4) {
+                    w += h.n[d] * qd;
+                    wxx += h.d2[d] * qd;
                 }
                 let m = -sec.rigidity * wxx;
                 let sigma = 6.0 * m / (sec.width * sec.thickness * sec.thickness);

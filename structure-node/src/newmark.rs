@@ -16,8 +16,8 @@ use faer::sparse::linalg::cholesky::{
 };
 use faer::sparse::SparseColMatRef;
 use faer::{Conj, MatMut, Par, Side};
-use std::sync::Arc;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// The dynamic state over the free DOFs: displacement y, velocity ẏ,
 /// acceleration ÿ at time t.

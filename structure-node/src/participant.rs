@@ -90,13 +90,14 @@ impl Participant for StructureParticipant {
             normals: vec![n; m.n_nodes()],
             areas: m.tributary_areas(),
         };
-        let p = solver.newmark.params;
-        let unconditional = p.gamma >= 0.5 && 2.0 * p.beta >= p.gamma;
+        // The scene's structure step: Newmark with β = 1/4, γ = 1/2 is
+        // unconditionally stable, but the step sets the accuracy and the
+        // factorization, so the coupler makes its windows whole multiples of it.
         let reply = ConfigureReply {
             version: PROTOCOL_VERSION,
             mesh,
             probes: solver.probe_names(),
-            dt_max: if unconditional { f64::INFINITY } else { solver.dt },
+            dt_max: solver.dt,
         };
         self.solver = Some(solver);
         self.checkpoint = None;
@@ -196,12 +197,13 @@ impl Participant for StructureParticipant {
     }
 
     fn load_state(&mut self, bytes: &[u8]) -> Result<(), ParticipantError> {
-        let saved: SavedState = rmp_serde::from_slice(bytes)
-            .map_err(|e| ParticipantError::protocol(format!("load_state: undecodable state: {e}")))?;
+        let saved: SavedState = rmp_serde::from_slice(bytes).map_err(|e| {
+            ParticipantError::protocol(format!("load_state: undecodable state: {e}"))
+        })?;
         let s = self.solver_mut()?;
         let n = s.model.nfree;
         let ok = |st: &State| st.y.len() == n && st.v.len() == n && st.a.len() == n;
-        if saved.nfree != n || !ok(&saved.state) || !saved.checkpoint.as_ref().map_or(true, ok) {
+        if saved.nfree != n || !ok(&saved.state) || !saved.checkpoint.as_ref().is_none_or(ok) {
             return Err(ParticipantError::config(format!(
                 "load_state: the state has {} DOFs, this model {n}",
                 saved.nfree

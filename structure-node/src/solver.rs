@@ -37,7 +37,11 @@ impl Solver {
         Ok((s, scene))
     }
 
-    pub fn new(scene: &StructureScene, frame: Frame, doc: &SceneDoc) -> Result<Self, StructureError> {
+    pub fn new(
+        scene: &StructureScene,
+        frame: Frame,
+        doc: &SceneDoc,
+    ) -> Result<Self, StructureError> {
         let st = &scene.structure;
         let model = Model::new(st, frame)?;
         let params = NewmarkParams {
@@ -82,7 +86,9 @@ impl Solver {
     pub fn initialize(&mut self) -> Result<(), StructureError> {
         self.total_force(self.state.t);
         let f = std::mem::take(&mut self.fbuf);
-        let r = self.newmark.initial_acceleration(&self.model, &mut self.state, &f);
+        let r = self
+            .newmark
+            .initial_acceleration(&self.model, &mut self.state, &f);
         self.fbuf = f;
         r
     }
@@ -100,6 +106,16 @@ impl Solver {
         self.model.add_nodal_forces(forces, &mut ext)?;
         self.external = ext;
         Ok(())
+    }
+
+    /// Zero displacement, velocity, acceleration and coupler force.
+    pub fn at_rest_unloaded(&self) -> bool {
+        let st = &self.state;
+        st.y.iter()
+            .chain(&st.v)
+            .chain(&st.a)
+            .chain(&self.external)
+            .all(|&x| x == 0.0)
     }
 
     /// One Newmark step of size `dt`.
@@ -134,9 +150,16 @@ impl Solver {
                 self.dt
             )));
         }
+        let t_end = self.state.t + window;
+        // At rest with no load at all, every Newmark step maps the zero
+        // state to itself: skip the steps (exact; the coupler relies on it to
+        // catch up over windows it skipped while the wall was dry).
+        if self.model.loads.is_empty() && self.at_rest_unloaded() {
+            self.state.t = t_end;
+            return Ok(0);
+        }
         // Equal sub-steps (one factorization); the end time is set exactly.
         let sub = window / n;
-        let t_end = self.state.t + window;
         for _ in 0..n as u64 {
             self.step(sub)?;
         }

@@ -66,19 +66,34 @@ fn bad_values_name_the_key() {
         ("structure.poisson_ratio=-1.0", "structure.poisson_ratio"),
         ("structure.elements=[0,4]", "structure.elements"),
         ("structure.elements=[6]", "structure.elements"),
-        ("structure.load.0.position=[0.0,0.7,0.2]", "structure.load[0].position"),
-        ("structure.load.0.position=[0.1,0.3,0.2]", "structure.load[0].position"),
+        (
+            "structure.load.0.position=[0.0,0.7,0.2]",
+            "structure.load[0].position",
+        ),
+        (
+            "structure.load.0.position=[0.1,0.3,0.2]",
+            "structure.load[0].position",
+        ),
         ("probe.0.position=[0.0,0.6,0.5]", "probe[0].position"),
         ("structure.edges={u_min=\"free\"}", "structure.edges"),
-        ("structure.edges={u_min=\"simply_supported\"}", "structure.edges"),
+        (
+            "structure.edges={u_min=\"simply_supported\"}",
+            "structure.edges",
+        ),
         ("structure.axis_v=[0.0,1.0,0.0]", "structure.axis_v"),
         ("structure.axis_u=[0.0,2.0,0.0]", "structure.axis_u"),
-        ("structure.load.0.time={kind=\"ramp\",duration=0.0}", "structure.load[0].time.duration"),
+        (
+            "structure.load.0.time={kind=\"ramp\",duration=0.0}",
+            "structure.load[0].time.duration",
+        ),
         ("structure.newmark_beta=0.0", "structure.newmark_beta"),
     ];
     for (set, key) in cases {
         let msg = err_of(&[set]);
-        assert!(msg.contains(key), "--set {set}: expected an error naming `{key}`, got: {msg}");
+        assert!(
+            msg.contains(key),
+            "--set {set}: expected an error naming `{key}`, got: {msg}"
+        );
     }
 }
 
@@ -86,13 +101,19 @@ fn bad_values_name_the_key() {
 fn unknown_keys_are_refused_with_their_name() {
     for (set, key) in [
         ("structure.colour=3", "colour"),
-        ("structure.edges={u_min=\"clamped\",w_min=\"free\"}", "w_min"),
+        (
+            "structure.edges={u_min=\"clamped\",w_min=\"free\"}",
+            "w_min",
+        ),
         ("structure.load.0.magnitude=1.0", "magnitude"),
         ("structure.load.0.time={kind=\"step\",at=0.1}", "at"),
         ("structure.edges={u_min=\"welded\"}", "welded"),
     ] {
         let msg = err_of(&[set]);
-        assert!(msg.contains(key) && msg.contains("bad.toml"), "--set {set}: {msg}");
+        assert!(
+            msg.contains(key) && msg.contains("bad.toml"),
+            "--set {set}: {msg}"
+        );
     }
 }
 
@@ -148,7 +169,11 @@ fn checkpoint_restore_gives_identical_bytes() {
         .map(|k| {
             let r = p.advance(&adv(t + k as f64 * dt, dt, 3 + k, 2.0)).unwrap();
             assert_eq!(r.substeps, 2, "window 2 ms over structure dt 1 ms");
-            (bits(&r.fields[0].values), bits(&r.fields[1].values), bits(&r.probes))
+            (
+                bits(&r.fields[0].values),
+                bits(&r.fields[1].values),
+                bits(&r.probes),
+            )
         })
         .collect();
     // Another iteration with other forces, then restore and redo the first one.
@@ -158,7 +183,11 @@ fn checkpoint_restore_gives_identical_bytes() {
     let again: Vec<_> = (0..2)
         .map(|k| {
             let r = p.advance(&adv(t + k as f64 * dt, dt, 3 + k, 2.0)).unwrap();
-            (bits(&r.fields[0].values), bits(&r.fields[1].values), bits(&r.probes))
+            (
+                bits(&r.fields[0].values),
+                bits(&r.fields[1].values),
+                bits(&r.probes),
+            )
         })
         .collect();
     assert_eq!(first, again);

@@ -76,28 +76,44 @@ fn rel(x: f64, r: f64) -> f64 {
 fn clamped_uniform_load_20x20_within_1_percent() {
     let w = static_center("clamped", 20, false);
     let r = 0.00126 * A.powi(4) / d_plate();
-    assert!(rel(w, r) < 0.01, "w = {w}, Timoshenko {r}, err {}", rel(w, r));
+    assert!(
+        rel(w, r) < 0.01,
+        "w = {w}, Timoshenko {r}, err {}",
+        rel(w, r)
+    );
 }
 
 #[test]
 fn simply_supported_uniform_load_20x20_within_1_percent() {
     let w = static_center("simply_supported", 20, false);
     let r = 0.00406 * A.powi(4) / d_plate();
-    assert!(rel(w, r) < 0.01, "w = {w}, Timoshenko {r}, err {}", rel(w, r));
+    assert!(
+        rel(w, r) < 0.01,
+        "w = {w}, Timoshenko {r}, err {}",
+        rel(w, r)
+    );
 }
 
 #[test]
 fn clamped_point_load_20x20_within_1_percent() {
     let w = static_center("clamped", 20, true);
     let r = 0.00560 * A * A / d_plate();
-    assert!(rel(w, r) < 0.01, "w = {w}, Timoshenko {r}, err {}", rel(w, r));
+    assert!(
+        rel(w, r) < 0.01,
+        "w = {w}, Timoshenko {r}, err {}",
+        rel(w, r)
+    );
 }
 
 #[test]
 fn simply_supported_point_load_20x20_within_1_percent() {
     let w = static_center("simply_supported", 20, true);
     let r = 0.01160 * A * A / d_plate();
-    assert!(rel(w, r) < 0.01, "w = {w}, Timoshenko {r}, err {}", rel(w, r));
+    assert!(
+        rel(w, r) < 0.01,
+        "w = {w}, Timoshenko {r}, err {}",
+        rel(w, r)
+    );
 }
 
 #[test]
@@ -121,7 +137,10 @@ fn clamped_plate_fundamental_frequency_20x20_within_1_percent() {
     // The second and third modes are the degenerate (1,2)/(2,1) pair: λ² = 73.41.
     let lam2b = modes.omega[1] * A * A * (RHO * H / d_plate()).sqrt();
     let lam2c = modes.omega[2] * A * A * (RHO * H / d_plate()).sqrt();
-    assert!(rel(lam2b, 73.41) < 0.01 && rel(lam2c, 73.41) < 0.01, "{lam2b} {lam2c}");
+    assert!(
+        rel(lam2b, 73.41) < 0.01 && rel(lam2c, 73.41) < 0.01,
+        "{lam2b} {lam2c}"
+    );
 }
 
 fn beam_text(n: usize, extra: &str) -> String {
@@ -163,11 +182,19 @@ fn cantilever_tip_deflection_and_first_frequency_within_half_percent() {
     assert!(rel(w, r) < 0.005, "tip {w} vs PL³/3EI {r}");
     let modes = lowest_modes(&m, 2).unwrap();
     let w1 = 1.8751_f64.powi(2) * (ei / (rho * b * h * l.powi(4))).sqrt();
-    assert!(rel(modes.omega[0], w1) < 0.005, "ω1 {} vs {w1}", modes.omega[0]);
+    assert!(
+        rel(modes.omega[0], w1) < 0.005,
+        "ω1 {} vs {w1}",
+        modes.omega[0]
+    );
     // Root moment of the tip load: M = P L, σ = 6M/(b h²).
     let root = m.eval_at([0.0, 0.0, 0.0], &y);
     let sigma = 6.0 * p * l / (b * h * h);
-    assert!(rel(root.von_mises, sigma) < 0.005, "{} vs {sigma}", root.von_mises);
+    assert!(
+        rel(root.von_mises, sigma) < 0.005,
+        "{} vs {sigma}",
+        root.von_mises
+    );
 }
 
 /// Undamped free vibration from the static shape of a uniform load.
@@ -246,7 +273,10 @@ fn paper_3_1_mean_is_static_and_period_is_first_natural_period() {
     }
     let mean = w.iter().sum::<f64>() / w.len() as f64;
     let w_static = 0.00560 * 10.0 * A * A / d_plate();
-    assert!(rel(mean, w_static) < 0.02, "mean {mean} vs static {w_static}");
+    assert!(
+        rel(mean, w_static) < 0.02,
+        "mean {mean} vs static {w_static}"
+    );
     // Dominant period from crossings of the mean (upward crossings, interpolated).
     let mut ups = Vec::new();
     for k in 1..w.len() {

@@ -23,7 +23,7 @@ use structure_node::modal::lowest_modes;
 use structure_node::model::Model;
 use structure_node::newmark::solve_static;
 
-fn model(edge: &str, n: usize) -> Result<Model> {
+fn model(element: &str, edge: &str, n: usize) -> Result<Model> {
     let text = format!(
         r#"
 [run]
@@ -39,6 +39,7 @@ density = 1.0
 youngs_modulus = 1.0e9
 poisson_ratio = 0.3
 dt = 1.0e-3
+element = "{element}"
 edges = {{ u_min = "{edge}", u_max = "{edge}", v_min = "{edge}", v_max = "{edge}" }}
 "#
     );
@@ -78,16 +79,20 @@ fn main() -> Result<()> {
     println!(
         "References: SS uniform {ss_q:.7} q a⁴/D, SS point {ss_p:.7} P a²/D (Navier series), clamped uniform 0.00126532, clamped point 0.005612, clamped λ² 35.985.\n"
     );
-    println!("| elements | free DOFs (clamped) | SS uniform | SS point | clamped uniform | clamped point | clamped λ² |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|");
-    for n in [2usize, 4, 8, 16, 20, 32, 64] {
+    println!("Relative error of the centre deflection and of the clamped λ².\n");
+    println!("| element | mesh | free DOFs (SS / clamped) | SS uniform | SS point | clamped uniform | clamped point | clamped λ² |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|");
+    for (element, n) in ["bfs", "acm"]
+        .iter()
+        .flat_map(|e| [2usize, 4, 8, 16, 20, 32, 64].map(|n| (*e, n)))
+    {
         let mut errs = Vec::new();
-        let mut dofs = 0;
+        let mut dofs = Vec::new();
         for (k, edge) in ["simply_supported", "simply_supported", "clamped", "clamped"]
             .iter()
             .enumerate()
         {
-            let m = model(edge, n)?;
+            let m = model(element, edge, n)?;
             let d = m.section.rigidity;
             let c = [0.5, 0.5, 0.0];
             let f = if k % 2 == 0 {
@@ -98,13 +103,15 @@ fn main() -> Result<()> {
             let y = solve_static(&m, &f)?;
             let w = m.eval_at(c, &y).w * d;
             errs.push((w - refs[k]) / refs[k]);
-            dofs = m.nfree;
+            if k % 2 == 0 {
+                dofs.push(m.nfree);
+            }
         }
-        let m = model("clamped", n)?;
+        let m = model(element, "clamped", n)?;
         let modes = lowest_modes(&m, 1)?;
         let lam2 = modes.omega[0] * (m.section.mass_density / m.section.rigidity).sqrt();
         errs.push((lam2 - 35.985) / 35.985);
-        print!("| {n}×{n} | {dofs} |");
+        print!("| {element} | {n}×{n} | {} / {} |", dofs[0], dofs[1]);
         for e in errs {
             print!(" {:+.3e} |", e);
         }
