@@ -122,6 +122,16 @@ impl BusConfig {
         }
     }
 
+    /// The coupler's side of a local run: listen on [`DEFAULT_ENDPOINT`].
+    pub fn local_coupler(run: impl Into<String>) -> Self {
+        Self::new(run).listen_on(DEFAULT_ENDPOINT)
+    }
+
+    /// A node's side of a local run: connect to [`DEFAULT_ENDPOINT`].
+    pub fn local_node(run: impl Into<String>) -> Self {
+        Self::new(run).connect_to(DEFAULT_ENDPOINT)
+    }
+
     /// Add a listen endpoint.
     pub fn listen_on(mut self, endpoint: impl Into<String>) -> Self {
         self.listen.push(endpoint.into());

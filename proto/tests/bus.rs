@@ -655,3 +655,26 @@ fn a_local_run_with_the_peer_configs() {
     let _ = node.close();
     let _ = coupler.close();
 }
+
+#[test]
+fn a_node_of_the_wrong_role_is_refused_at_connect() {
+    let port = free_port();
+    let bus_s = Bus::open(&BusConfig::new("role").listen_on(format!("tcp/127.0.0.1:{port}")))
+        .expect("open");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (b, s) = (bus_s.clone(), stop.clone());
+    // a structure participant served under the fluid keys
+    let t = std::thread::spawn(move || b.serve(Box::new(Toy::new("toy")), Role::Fluid, &s));
+    let bus = client("role", port);
+    let err = match bus.connect(Role::Fluid, quick()) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a node of the wrong role was accepted"),
+    };
+    assert!(err.contains("structure") && err.contains("fluid"), "{err}");
+    stop.store(true, Ordering::SeqCst);
+    assert_eq!(
+        t.join().expect("thread").expect("serve"),
+        ServeEnd::Shutdown
+    );
+    let _ = bus_s.close();
+}
