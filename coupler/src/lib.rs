@@ -8,9 +8,14 @@
 //! - [`config`]: the `[coupling]` scene section.
 //! - [`scheme`]: the window loop (explicit serial-staggered, implicit with
 //!   checkpoint/restore), driving any [`proto::Participant`]s.
+//! - [`run`]: the run to the end time and its files (probes.csv,
+//!   coupling.csv, summary.json, VTK series).
+//! - [`plots`], [`compare`]: PNG plots and the paper's rigid/elastic comparison.
 
 pub mod acceleration;
+pub mod compare;
 pub mod config;
 pub mod kfbi;
+pub mod plots;
 pub mod run;
 pub mod scheme;

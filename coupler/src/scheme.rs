@@ -115,6 +115,8 @@ pub struct Coupling {
     d: Vec<f64>,
     v: Vec<f64>,
     t: f64,
+    /// Time the structure has reached (behind `t` while dry windows are skipped).
+    structure_t: f64,
     window: u64,
     /// Every force and structure output so far was exactly zero.
     quiescent: bool,
@@ -274,6 +276,7 @@ impl Coupling {
             d: vec![0.0; 3 * nodes],
             v: vec![0.0; 3 * nodes],
             t: 0.0,
+            structure_t: 0.0,
             window: 0,
             quiescent: true,
             forces: Vec::new(),
@@ -573,17 +576,50 @@ impl Coupling {
             report.skipped_structure = true;
             return Ok(());
         }
+        self.catch_up()?;
         let (d, v) = self.structure_pass(0, dt)?;
         self.accept(d, v);
+        self.structure_t = self.t + dt;
         Ok(())
     }
 
-    fn checkpoint(&mut self, write: bool) -> Result<(), CouplingError> {
+    /// Bring the structure to `t` after skipped dry windows: one `advance`
+    /// with zero force over the skipped span (the structure solver returns at
+    /// once from a zero state under zero load).
+    fn catch_up(&mut self) -> Result<(), CouplingError> {
+        let (window, t, ts) = (self.window, self.t, self.structure_t);
+        if t - ts <= 1e-12 * t.abs().max(1.0) {
+            return Ok(());
+        }
+        let n = self.d.len();
+        if let Some(s) = self.structure.as_mut() {
+            Self::advance_side(
+                s,
+                window,
+                0,
+                ts,
+                t - ts,
+                vec![Field::new("force", 3, vec![0.0; n])],
+            )?;
+        }
+        self.structure_t = t;
+        Ok(())
+    }
+
+    fn checkpoint(
+        &mut self,
+        write: bool,
+        fluid: bool,
+        structure: bool,
+    ) -> Result<(), CouplingError> {
         let (window, t) = (self.window, self.t);
-        for side in [self.fluid.as_mut(), self.structure.as_mut()]
-            .into_iter()
-            .flatten()
-        {
+        let f = if fluid { self.fluid.as_mut() } else { None };
+        let s = if structure {
+            self.structure.as_mut()
+        } else {
+            None
+        };
+        for side in [f, s].into_iter().flatten() {
             let r = if write {
                 side.p
                     .write_checkpoint()
@@ -600,7 +636,8 @@ impl Coupling {
 
     fn implicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
         let n = self.d.len();
-        self.checkpoint(true)?;
+        // The structure's checkpoint waits until the window turns out wet.
+        self.checkpoint(true, true, false)?;
         self.accel.start_window();
         // x = [d; v·dt]
         let mut x: Vec<f64> = self.predictor(dt);
@@ -608,16 +645,20 @@ impl Coupling {
         let mut k: u32 = 0;
         loop {
             if k > 0 {
-                self.checkpoint(false)?;
+                self.checkpoint(false, true, true)?;
             }
             let disp = x[..n].to_vec();
             let vel: Vec<f64> = x[n..].iter().map(|v| v / dt).collect();
             self.fluid_pass(k, dt, &disp, &vel)?;
-            if k == 0 && self.can_skip() {
-                report.skipped_structure = true;
-                report.iterations = 1;
-                self.accel.end_window();
-                return Ok(());
+            if k == 0 {
+                if self.can_skip() {
+                    report.skipped_structure = true;
+                    report.iterations = 1;
+                    self.accel.end_window();
+                    return Ok(());
+                }
+                self.catch_up()?;
+                self.checkpoint(true, false, true)?;
             }
             let (d, v) = self.structure_pass(k, dt)?;
             let mut xt = d.clone();
@@ -633,6 +674,7 @@ impl Coupling {
                 report.residual = rel;
                 self.accel.end_window();
                 self.accept(d, v);
+                self.structure_t = self.t + dt;
                 return Ok(());
             }
             if k >= self.cfg.max_iterations {
@@ -655,6 +697,7 @@ impl Coupling {
                 );
                 self.accel.end_window();
                 self.accept(d, v);
+                self.structure_t = self.t + dt;
                 return Ok(());
             }
             x = self.accel.next(&x, &xt);

@@ -1,7 +1,7 @@
 //! `fluid-node`: run a rigid fluid scene alone (`run`), or serve the solver
 //! to the coupler (`serve`, provided by the bus glue of the coupling issue).
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use fluid_node::participant::build;
 use fluid_node::{Fluid, Kind, StepStats};
@@ -36,12 +36,24 @@ enum Cmd {
     },
     /// Serve the solver over Zenoh to the coupler.
     Serve {
-        /// Run id (key expressions `fsi/<run>/fluid/...`).
+        /// Run id (key expressions `fsi/<run>/ROLE/...`).
+        #[arg(long = "run-id")]
+        run_id: String,
+        /// Zenoh JSON5 configuration file (e.g. deploy/zenoh/client.json5).
         #[arg(long)]
-        run: String,
-        /// Zenoh config file.
+        zenoh_config: Option<PathBuf>,
+        /// Zenoh endpoint to listen on (repeatable).
         #[arg(long)]
-        zenoh: Option<PathBuf>,
+        listen: Vec<String>,
+        /// Zenoh endpoint to connect to, e.g. the coupler's or a router's (repeatable).
+        #[arg(long)]
+        connect: Vec<String>,
+        /// Worker threads (0 = all cores).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Stop when the parent process exits (the coupler sets it for the nodes it starts).
+        #[arg(long)]
+        exit_with_parent: bool,
     },
 }
 
@@ -69,9 +81,31 @@ fn main() -> Result<()> {
             }
             run(&scene, &out, &sets)
         }
-        Cmd::Serve { run, .. } => bail!(
-            "`serve` (run `{run}`) needs the Zenoh glue of the coupling issue, which this build does not include yet"
-        ),
+        Cmd::Serve {
+            run_id,
+            zenoh_config,
+            listen,
+            connect,
+            threads,
+            exit_with_parent,
+        } => {
+            if threads > 0 {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build_global()
+                    .context("thread pool")?;
+            }
+            let opts = proto::node::ServeOptions {
+                run: run_id,
+                zenoh_config,
+                listen,
+                connect,
+                exit_with_parent,
+            };
+            let end = proto::node::serve_node(Box::new(fluid_node::participant::FluidParticipant::new()), proto::Role::Fluid, &opts)?;
+            tracing::info!(?end, "fluid node done");
+            Ok(())
+        }
     }
 }
 

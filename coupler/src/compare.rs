@@ -1,0 +1,236 @@
+//! `coupler compare A B`: the paper's comparison (§4.2, Fig. 15) of two
+//! runs, e.g. the rigid and the elastic dam break, as a Markdown table
+//! (`compare.md`), a CSV (`compare.csv`) and a plot (`compare_pressure.png`).
+//!
+//! Definitions (stated in the table): the impact time is the first output
+//! time at which the pressure probe exceeds 5 % of its run maximum (and at
+//! least 50 Pa); the first peak is the largest pressure within 0.1 s after
+//! the impact.
+
+use crate::plots::{line_plot, run_probes, Csv, PlotError};
+use scene::ProbeKind;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Figures of one run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunFigures {
+    pub label: String,
+    pub pressure_probe: Option<String>,
+    pub impact_time: Option<f64>,
+    pub first_peak: Option<(f64, f64)>,
+    pub max_deflection: Option<(String, f64, f64)>,
+    pub max_von_mises: Option<(String, f64, f64)>,
+    pub wall_time_s: Option<f64>,
+}
+
+/// First impact and first peak of a pressure history (see module docs).
+pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
+    let max = series
+        .iter()
+        .map(|s| s.1)
+        .filter(|v| v.is_finite())
+        .fold(f64::MIN, f64::max);
+    if max <= 0.0 {
+        return None;
+    }
+    let thr = (0.05 * max).max(50.0);
+    let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
+    let peak = series
+        .iter()
+        .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
+        .fold((t0, f64::MIN), |a, s| if s.1 > a.1 { *s } else { a });
+    Some((t0, peak))
+}
+
+fn extreme_abs(csv: &Csv, names: &[String]) -> Option<(String, f64, f64)> {
+    let mut best: Option<(String, f64, f64)> = None;
+    for n in names {
+        for (t, v) in csv.series(n).unwrap_or_default() {
+            if v.is_finite() && best.as_ref().is_none_or(|b| v.abs() > b.2.abs()) {
+                best = Some((n.clone(), t, v));
+            }
+        }
+    }
+    best
+}
+
+/// Read the figures of the run in `dir`.
+pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
+    let csv = Csv::read(&dir.join("probes.csv"))?;
+    let specs = run_probes(dir);
+    let names = |k: ProbeKind| -> Vec<String> {
+        specs
+            .iter()
+            .filter(|s| s.kind == k)
+            .map(|s| s.name.clone())
+            .collect()
+    };
+    let mut f = RunFigures {
+        label: dir.display().to_string(),
+        ..Default::default()
+    };
+    if let Some(p) = names(ProbeKind::Pressure).first() {
+        f.pressure_probe = Some(p.clone());
+        if let Some(s) = csv.series(p) {
+            if let Some((t0, peak)) = first_peak(&s) {
+                f.impact_time = Some(t0);
+                f.first_peak = Some(peak);
+            }
+        }
+    }
+    f.max_deflection = extreme_abs(&csv, &names(ProbeKind::Displacement));
+    f.max_von_mises = extreme_abs(&csv, &names(ProbeKind::VonMises));
+    f.wall_time_s = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["wall_time_s"].as_f64());
+    Ok(f)
+}
+
+fn opt(v: Option<f64>, fmt: impl Fn(f64) -> String) -> String {
+    v.map(fmt).unwrap_or_else(|| "–".into())
+}
+
+/// The comparison table in Markdown, with the paper's values beside.
+pub fn table(a: &RunFigures, b: &RunFigures) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| quantity | A: {} | B: {} | paper (rigid / elastic) |",
+        a.label, b.label
+    );
+    let _ = writeln!(s, "|---|---|---|---|");
+    let peak = |f: &RunFigures| opt(f.first_peak.map(|p| p.1), |v| format!("{v:.0} Pa"));
+    let _ = writeln!(
+        s,
+        "| first pressure peak at {} | {} | {} | 11,673 Pa / 9,225 Pa |",
+        a.pressure_probe.as_deref().unwrap_or("P"),
+        peak(a),
+        peak(b)
+    );
+    let peak_t = |f: &RunFigures| opt(f.first_peak.map(|p| p.0), |v| format!("{v:.3} s"));
+    let _ = writeln!(
+        s,
+        "| time of the first peak | {} | {} | ≈ 0.62 s |",
+        peak_t(a),
+        peak_t(b)
+    );
+    let imp = |f: &RunFigures| opt(f.impact_time, |v| format!("{v:.3} s"));
+    let _ = writeln!(
+        s,
+        "| first impact (p > 5 % of max) | {} | {} | 0.62 s |",
+        imp(a),
+        imp(b)
+    );
+    if let (Some(pa), Some(pb)) = (a.first_peak, b.first_peak) {
+        let _ = writeln!(
+            s,
+            "| B's first peak relative to A's | | {:+.1} % | −21 % |",
+            (pb.1 / pa.1 - 1.0) * 100.0
+        );
+    }
+    let defl = |f: &RunFigures| {
+        f.max_deflection
+            .as_ref()
+            .map(|(n, t, v)| format!("{:.3e} m at {n}, t = {t:.3} s", v))
+            .unwrap_or_else(|| "–".into())
+    };
+    let _ = writeln!(
+        s,
+        "| largest deflection | {} | {} | at C, ≈ 1.6 s |",
+        defl(a),
+        defl(b)
+    );
+    let vm = |f: &RunFigures| {
+        f.max_von_mises
+            .as_ref()
+            .map(|(n, t, v)| format!("{:.3e} Pa at {n}, t = {t:.3} s", v))
+            .unwrap_or_else(|| "–".into())
+    };
+    let _ = writeln!(
+        s,
+        "| largest von Mises stress | {} | {} | – |",
+        vm(a),
+        vm(b)
+    );
+    let wt = |f: &RunFigures| opt(f.wall_time_s, |v| format!("{v:.1} s"));
+    let _ = writeln!(s, "| wall time | {} | {} | – |", wt(a), wt(b));
+    s.push_str("\nImpact: first output time with p > max(5 % of the run's maximum, 50 Pa); first peak: the largest p within 0.1 s after it.\n");
+    s
+}
+
+/// The `compare` subcommand: print the table and write the files.
+pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotError> {
+    let fa = figures(a)?;
+    let fb = figures(b)?;
+    let md = table(&fa, &fb);
+    print!("{md}");
+    let out = out.unwrap_or(b);
+    let werr = |e: std::io::Error| PlotError::Draw {
+        file: out.display().to_string(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(out).map_err(werr)?;
+    std::fs::write(out.join("compare.md"), &md).map_err(werr)?;
+    let mut csv = String::from("run,impact_time_s,first_peak_t_s,first_peak_pa,max_deflection_m,max_deflection_probe,max_deflection_t_s\n");
+    for f in [&fa, &fb] {
+        let (dn, dt, dv) = f
+            .max_deflection
+            .clone()
+            .map(|(n, t, v)| (n, t, v))
+            .unwrap_or_else(|| (String::new(), f64::NAN, f64::NAN));
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{}",
+            f.label,
+            f.impact_time.unwrap_or(f64::NAN),
+            f.first_peak.map_or(f64::NAN, |p| p.0),
+            f.first_peak.map_or(f64::NAN, |p| p.1),
+            dv,
+            dn,
+            dt
+        );
+    }
+    std::fs::write(out.join("compare.csv"), csv).map_err(werr)?;
+    let mut series = Vec::new();
+    for (f, dir) in [(&fa, a), (&fb, b)] {
+        if let Some(p) = &f.pressure_probe {
+            if let Some(s) = Csv::read(&dir.join("probes.csv"))?.series(p) {
+                series.push((format!("{p} ({})", f.label), s));
+            }
+        }
+    }
+    if !series.is_empty() {
+        line_plot(
+            &out.join("compare_pressure.png"),
+            "Pressure at P",
+            "t (s)",
+            "p (Pa)",
+            &series,
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_peak_of_a_synthetic_history() {
+        // Quiet until 0.6 s, a spike to 1e4 Pa at 0.63 s, a later larger hump at 1.5 s.
+        let s: Vec<(f64, f64)> = (0..2000)
+            .map(|i| {
+                let t = i as f64 * 1e-3;
+                let spike = 1e4 * (-((t - 0.63) / 0.01).powi(2)).exp();
+                let hump = 2e4 * (-((t - 1.5) / 0.1).powi(2)).exp();
+                (t, spike + hump)
+            })
+            .collect();
+        let (t0, (tp, p)) = first_peak(&s).unwrap();
+        assert!(t0 > 0.6 && t0 < 0.63, "{t0}");
+        assert!((tp - 0.63).abs() < 1.5e-3, "{tp}");
+        assert!((p - 1e4).abs() < 1.0, "{p}");
+    }
+}

@@ -1,0 +1,455 @@
+//! `coupler`: runs a scene. Starts the nodes the scene needs as separate
+//! processes on loopback (or attaches to nodes started elsewhere, or runs
+//! everything in this process), drives the coupling and writes the outputs.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use coupler::config::CouplingConfig;
+use coupler::run::{run, Progress, RunOptions};
+use coupler::scheme::{Coupling, CouplingError, WindowReport};
+use proto::bus::{Bus, BusConfig, Timeouts};
+use proto::{Participant, Role};
+use scene::{ProbeSpec, RunSection, SceneDoc};
+use serde::Deserialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+/// The embedded default scene: a small 3D elastic-wall dam break.
+const DEFAULT_SCENE: &str = include_str!("../../deploy/scenes/default-elastic-small.toml");
+
+#[derive(Parser)]
+#[command(
+    name = "coupler",
+    version,
+    about = "MPS–FEM fluid–structure co-simulation coupler"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scene (the embedded small 3D elastic dam break if none is given).
+    Run(RunArgs),
+    /// Compare two runs (e.g. rigid against elastic) and write `compare.md`.
+    Compare {
+        a: PathBuf,
+        b: PathBuf,
+        /// Where to write compare.md / compare.csv (default: B's directory).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Scene file (TOML). Default: the embedded small elastic dam break.
+    scene: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+    /// Override a scene key by dotted path, e.g. `--set coupling.scheme=explicit`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Run the solvers inside this process (no Zenoh).
+    #[arg(long, conflicts_with = "attach")]
+    in_process: bool,
+    /// Do not start nodes: wait for nodes started elsewhere under the same run id.
+    #[arg(long)]
+    attach: bool,
+    /// Run id (key prefix `fsi/<run>/...`). Default: the scene's run.name plus the process id.
+    #[arg(long)]
+    run_id: Option<String>,
+    /// Zenoh JSON5 configuration (e.g. deploy/zenoh/client.json5 for a router).
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// Zenoh endpoint to listen on (default: a free tcp port on 127.0.0.1 when starting nodes).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Zenoh endpoint to connect to (e.g. a zenohd router).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Worker threads per solver (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: u32,
+    /// Seconds to wait for attached nodes to appear.
+    #[arg(long, default_value_t = 60.0)]
+    wait: f64,
+}
+
+/// The top level of a scene as the coupler sees it: the solver sections are
+/// validated by their nodes at `configure`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CouplerScene {
+    run: RunSection,
+    #[serde(default)]
+    fluid: Option<toml::Value>,
+    #[serde(default)]
+    structure: Option<toml::Value>,
+    #[serde(default)]
+    coupling: Option<CouplingConfig>,
+    #[serde(default)]
+    probe: Vec<ProbeSpec>,
+}
+
+/// Exit codes (documented in README.md).
+const EXIT_ERROR: u8 = 1;
+const EXIT_INPUT: u8 = 2;
+const EXIT_NODE: u8 = 3;
+const EXIT_CONVERGENCE: u8 = 4;
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.cmd {
+        Cmd::Run(args) => run_cmd(args),
+        Cmd::Compare { a, b, out } => coupler::compare::compare_cmd(&a, &b, out.as_deref())
+            .map(|_| ExitCode::SUCCESS)
+            .map_err(anyhow::Error::from),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let code = if e.downcast_ref::<scene::SceneError>().is_some() {
+                EXIT_INPUT
+            } else {
+                EXIT_ERROR
+            };
+            ExitCode::from(code)
+        }
+    }
+}
+
+/// Child processes killed when dropped (an error never leaves nodes behind).
+struct Children(Vec<(Role, Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (role, c) in &mut self.0 {
+            // A node exits by itself after finalize; give it a moment.
+            let deadline = Instant::now() + Duration::from_secs(3);
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(50))
+                    }
+                    _ => {
+                        tracing::debug!(%role, "stopping node");
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free tcp port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn node_binary(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the coupler executable")?;
+    let dir = exe
+        .parent()
+        .context("coupler executable has no directory")?;
+    let p = dir.join(name);
+    if p.exists() {
+        return Ok(p);
+    }
+    // `cargo test` puts test binaries one level deeper (target/debug/deps).
+    if let Some(up) = dir.parent() {
+        let q = up.join(name);
+        if q.exists() {
+            return Ok(q);
+        }
+    }
+    bail!(
+        "cannot find the `{name}` executable next to {} (build it with `cargo build --workspace --bins`)",
+        exe.display()
+    )
+}
+
+fn spawn_node(role: Role, run_id: &str, connect: &str, threads: u32, out: &Path) -> Result<Child> {
+    let bin = node_binary(match role {
+        Role::Fluid => "fluid-node",
+        Role::Structure => "structure-node",
+    })?;
+    let log = std::fs::File::create(out.join(format!("{}-node.log", role.as_str())))
+        .context("creating the node log file")?;
+    let child = Command::new(&bin)
+        .arg("serve")
+        .arg("--run-id")
+        .arg(run_id)
+        .arg("--connect")
+        .arg(connect)
+        .arg("--threads")
+        .arg(threads.to_string())
+        .arg("--exit-with-parent")
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .spawn()
+        .with_context(|| format!("starting {}", bin.display()))?;
+    tracing::info!(%role, pid = child.id(), "started node");
+    Ok(child)
+}
+
+struct Bar {
+    bar: Option<indicatif::ProgressBar>,
+    start: Instant,
+    last_log: Instant,
+    windows: u64,
+}
+
+impl Bar {
+    fn new(end_time: f64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = indicatif::ProgressBar::new(1_000_000);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} t = {msg} [{elapsed_precise} < {eta_precise}]",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            b.set_message(format!("0 / {end_time} s"));
+            b
+        });
+        Self {
+            bar,
+            start: Instant::now(),
+            last_log: Instant::now(),
+            windows: 0,
+        }
+    }
+}
+
+impl Progress for Bar {
+    fn window(&mut self, r: &WindowReport, end_time: f64) {
+        self.windows += 1;
+        let rate = self.windows as f64 / self.start.elapsed().as_secs_f64().max(1e-9);
+        match &self.bar {
+            Some(b) => {
+                b.set_position((r.t / end_time * 1e6) as u64);
+                b.set_message(format!(
+                    "{:.4} / {end_time} s, {rate:.1} windows/s, {} it",
+                    r.t, r.iterations
+                ));
+            }
+            None => {
+                if self.last_log.elapsed() > Duration::from_secs(10) {
+                    self.last_log = Instant::now();
+                    let eta =
+                        (end_time - r.t) / r.t.max(1e-12) * self.start.elapsed().as_secs_f64();
+                    tracing::info!(
+                        t = r.t,
+                        window = r.window,
+                        iterations = r.iterations,
+                        windows_per_s = rate,
+                        eta_s = eta,
+                        "progress"
+                    );
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn run_cmd(args: RunArgs) -> Result<ExitCode> {
+    let doc = match &args.scene {
+        Some(p) => SceneDoc::load(p, &args.sets)?,
+        None => SceneDoc::from_text(
+            "<embedded:default-elastic-small>",
+            DEFAULT_SCENE,
+            &args.sets,
+        )?,
+    };
+    let sc: CouplerScene = doc.parse()?;
+    sc.run.validate(&doc)?;
+    scene::validate_probes(&doc, &sc.probe)?;
+    let cfg = sc.coupling.clone().unwrap_or_default();
+    cfg.validate(&doc)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating output directory {}", args.out.display()))?;
+    // Keep the exact scene that ran next to its results.
+    std::fs::write(args.out.join("scene.toml"), &doc.text).context("writing scene.toml")?;
+
+    let needs = |has: bool| has.then_some(());
+    let roles: Vec<Role> = [
+        needs(sc.fluid.is_some()).map(|_| Role::Fluid),
+        needs(sc.structure.is_some()).map(|_| Role::Structure),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    if roles.is_empty() {
+        return Err(doc
+            .invalid("fluid", "the scene has neither [fluid] nor [structure]")
+            .into());
+    }
+
+    let mut _children = Children(Vec::new());
+    let mut _bus: Option<Bus> = None;
+    let mut fluid: Option<Box<dyn Participant>> = None;
+    let mut structure: Option<Box<dyn Participant>> = None;
+    if args.in_process {
+        for r in &roles {
+            match r {
+                Role::Fluid => {
+                    fluid = Some(Box::new(fluid_node::participant::FluidParticipant::new()))
+                }
+                Role::Structure => {
+                    structure = Some(Box::new(
+                        structure_node::participant::StructureParticipant::new(),
+                    ))
+                }
+            }
+        }
+    } else {
+        let run_id = args
+            .run_id
+            .clone()
+            .unwrap_or_else(|| format!("{}-{}", sanitize(&sc.run.name), std::process::id()));
+        let mut bc = BusConfig::new(run_id.clone());
+        if let Some(z) = &args.zenoh_config {
+            bc = bc.with_zenoh_config(z);
+        }
+        let mut listen = args.listen.clone();
+        if !args.attach
+            && listen.is_empty()
+            && args.connect.is_empty()
+            && args.zenoh_config.is_none()
+        {
+            listen.push(format!("tcp/127.0.0.1:{}", free_port()?));
+        }
+        for l in &listen {
+            bc = bc.listen_on(l.clone());
+        }
+        for c in &args.connect {
+            bc = bc.connect_to(c.clone());
+        }
+        if args.attach
+            && listen.is_empty()
+            && args.connect.is_empty()
+            && args.zenoh_config.is_none()
+        {
+            bail!(
+                "--attach needs --listen, --connect or --zenoh-config so the nodes can be reached"
+            );
+        }
+        let bus = Bus::open(&bc).context("opening the Zenoh session")?;
+        if !args.attach {
+            // Nodes connect to our listener (or to the same router as we do).
+            let target = listen
+                .first()
+                .cloned()
+                .or_else(|| args.connect.first().cloned())
+                .context("no endpoint for the nodes to connect to")?;
+            for r in &roles {
+                _children.0.push((
+                    *r,
+                    spawn_node(*r, &run_id, &target, args.threads, &args.out)?,
+                ));
+            }
+        }
+        let mut timeouts = Timeouts {
+            connect: Duration::from_secs_f64(args.wait),
+            ..Timeouts::default()
+        };
+        timeouts.advance = Duration::from_secs_f64(cfg.advance_timeout);
+        tracing::info!(run = %run_id, ?roles, "waiting for nodes");
+        for r in &roles {
+            let remote = bus
+                .connect(*r, timeouts)
+                .with_context(|| format!("connecting to the {r} node"))?;
+            match r {
+                Role::Fluid => fluid = Some(Box::new(remote)),
+                Role::Structure => structure = Some(Box::new(remote)),
+            }
+        }
+        _bus = Some(bus);
+    }
+
+    let mut coupling = match Coupling::new(fluid, structure, &doc.text, args.threads, cfg) {
+        Ok(c) => c,
+        Err(e) => return Ok(report_error(&e)),
+    };
+    let opts = RunOptions {
+        name: sc.run.name.clone(),
+        end_time: sc.run.end_time,
+        output_interval: sc.run.output_interval,
+        vtk: sc.run.vtk,
+        out: Some(args.out.clone()),
+    };
+    let mut bar = Bar::new(sc.run.end_time);
+    let result = run(&mut coupling, &opts, &mut bar);
+    drop(bar);
+    match result {
+        Ok(r) => {
+            let wall = r.summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "done: {} windows, {:.1} s wall, outputs in {}",
+                coupling.windows(),
+                wall,
+                args.out.display()
+            );
+            if let Err(e) = coupler::plots::write_plots(&args.out) {
+                tracing::warn!(error = %e, "could not write the PNG plots");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => Ok(report_error(&e)),
+    }
+}
+
+fn report_error(e: &CouplingError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(match e {
+        CouplingError::MaxIterations { .. } => EXIT_CONVERGENCE,
+        CouplingError::Participant { source, .. } if source.kind == proto::ErrorKind::Config => {
+            EXIT_INPUT
+        }
+        CouplingError::Participant { .. } | CouplingError::NonFinite { .. } => EXIT_NODE,
+        _ => EXIT_ERROR,
+    })
+}
+
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    if s.is_empty() {
+        "run".into()
+    } else {
+        s
+    }
+}

@@ -1,0 +1,243 @@
+//! PNG plots of a finished run (plotters, bitmap backend, an embedded
+//! DejaVu Sans font so no system font is needed):
+//! `pressure.png` (pressure probes), `displacement.png` (displacement
+//! probes), `iterations.png` (coupling iterations per window).
+
+use plotters::prelude::*;
+use scene::{ProbeKind, ProbeSpec};
+use serde::Deserialize;
+use std::path::Path;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// Errors writing plots.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("reading {file}: {message}")]
+    Read { file: String, message: String },
+    #[error("drawing {file}: {message}")]
+    Draw { file: String, message: String },
+}
+
+fn register_font() {
+    use std::sync::Once;
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        if plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_err() {
+            tracing::warn!("embedded font rejected; plots will have no text");
+        }
+    });
+}
+
+/// A named series of `(x, y)` points.
+pub type Series = (String, Vec<(f64, f64)>);
+
+/// Draw line series into a PNG.
+pub fn line_plot(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<(), PlotError> {
+    register_font();
+    let file = path.display().to_string();
+    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        file: file.clone(),
+        message: e.to_string(),
+    };
+    let pts = series
+        .iter()
+        .flat_map(|(_, v)| v.iter())
+        .filter(|(x, y)| x.is_finite() && y.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x0 > x1 {
+        return Ok(()); // nothing to draw
+    }
+    if x1 - x0 < 1e-300 {
+        x1 = x0 + 1.0;
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-12 * y1.abs().max(1.0));
+    let (y0, y1) = (y0 - pad, y1 + pad);
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| draw_err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(&e))?;
+    for (i, (name, v)) in series.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(
+                v.iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite()),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| draw_err(&e))?
+            .label(name.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(&e))?;
+    root.present().map_err(|e| draw_err(&e))?;
+    Ok(())
+}
+
+/// A CSV table: header names and rows of numbers.
+pub struct Csv {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
+}
+
+impl Csv {
+    pub fn read(path: &Path) -> Result<Self, PlotError> {
+        let text = std::fs::read_to_string(path).map_err(|e| PlotError::Read {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let mut lines = text.lines();
+        let header: Vec<String> = lines
+            .next()
+            .unwrap_or("")
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .collect();
+        let rows = lines
+            .filter(|l| !l.trim().is_empty())
+            .map(|l| {
+                l.split(',')
+                    .map(|v| v.trim().parse::<f64>().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect();
+        Ok(Self { header, rows })
+    }
+
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let i = self.header.iter().position(|h| h == name)?;
+        Some(
+            self.rows
+                .iter()
+                .map(|r| r.get(i).copied().unwrap_or(f64::NAN))
+                .collect(),
+        )
+    }
+
+    /// `(t, column)` pairs, `t` being the first column.
+    pub fn series(&self, name: &str) -> Option<Vec<(f64, f64)>> {
+        let c = self.column(name)?;
+        Some(
+            self.rows
+                .iter()
+                .map(|r| r.first().copied().unwrap_or(f64::NAN))
+                .zip(c)
+                .collect(),
+        )
+    }
+}
+
+#[derive(Deserialize)]
+struct ProbesOnly {
+    #[serde(default)]
+    probe: Vec<ProbeSpec>,
+}
+
+/// Probe specs of the scene a run wrote as `scene.toml`.
+pub fn run_probes(dir: &Path) -> Vec<ProbeSpec> {
+    std::fs::read_to_string(dir.join("scene.toml"))
+        .ok()
+        .and_then(|t| {
+            let v: toml::Value = toml::from_str(&t).ok()?;
+            let p = v
+                .get("probe")
+                .cloned()
+                .unwrap_or(toml::Value::Array(vec![]));
+            let mut tbl = toml::map::Map::new();
+            tbl.insert("probe".into(), p);
+            toml::Value::Table(tbl).try_into::<ProbesOnly>().ok()
+        })
+        .map(|p| p.probe)
+        .unwrap_or_default()
+}
+
+/// Write the plots of the run in `dir`.
+pub fn write_plots(dir: &Path) -> Result<(), PlotError> {
+    let probes = Csv::read(&dir.join("probes.csv"))?;
+    let specs = run_probes(dir);
+    let of_kind = |k: ProbeKind| -> Vec<Series> {
+        specs
+            .iter()
+            .filter(|s| s.kind == k)
+            .flat_map(|s| {
+                let mut v = Vec::new();
+                if let Some(ser) = probes.series(&s.name) {
+                    v.push((s.name.clone(), ser));
+                }
+                let f = format!("{}_filtered", s.name);
+                if let Some(ser) = probes.series(&f) {
+                    v.push((f, ser));
+                }
+                v
+            })
+            .collect()
+    };
+    let p = of_kind(ProbeKind::Pressure);
+    if !p.is_empty() {
+        line_plot(
+            &dir.join("pressure.png"),
+            "Wall pressure",
+            "t (s)",
+            "p (Pa)",
+            &p,
+        )?;
+    }
+    let d = of_kind(ProbeKind::Displacement);
+    if !d.is_empty() {
+        line_plot(
+            &dir.join("displacement.png"),
+            "Wall displacement",
+            "t (s)",
+            "w (m)",
+            &d,
+        )?;
+    }
+    if let Ok(c) = Csv::read(&dir.join("coupling.csv")) {
+        if let (Some(t), Some(it)) = (c.column("t"), c.column("iterations")) {
+            if it.iter().any(|&i| i > 1.0) {
+                let s = vec![("iterations".to_string(), t.into_iter().zip(it).collect())];
+                line_plot(
+                    &dir.join("iterations.png"),
+                    "Coupling iterations per window",
+                    "t (s)",
+                    "iterations",
+                    &s,
+                )?;
+            }
+        }
+    }
+    Ok(())
+}

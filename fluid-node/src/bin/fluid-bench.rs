@@ -1,0 +1,127 @@
+//! `fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]...`
+//!
+//! Runs the scene to T0 (or loads the state cached at T0), then times every
+//! step from T0 to T1 and prints the median and mean µs per particle per
+//! step (all particles counted), the PPE share (assembly + solve) and the
+//! PPE iterations, plus the largest probe values seen in the window.
+
+use anyhow::{bail, Context, Result};
+use fluid_node::participant::build;
+use fluid_node::{FluidState, Kind, StepStats};
+use scene::SceneDoc;
+use std::path::PathBuf;
+use std::time::Instant;
+
+fn main() -> Result<()> {
+    let mut args = std::env::args().skip(1);
+    let mut scene = None;
+    let (mut t0, mut t1) = (0.5, 0.7);
+    let mut cache: Option<PathBuf> = None;
+    let mut sets = Vec::new();
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--from" => t0 = args.next().context("--from T")?.parse()?,
+            "--to" => t1 = args.next().context("--to T")?.parse()?,
+            "--cache" => cache = Some(args.next().context("--cache FILE")?.into()),
+            "--set" => sets.push(args.next().context("--set k=v")?),
+            s if !s.starts_with("--") && scene.is_none() => scene = Some(PathBuf::from(s)),
+            other => bail!("unknown argument `{other}`"),
+        }
+    }
+    let scene = scene.context("usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]")?;
+    let doc = SceneDoc::load(&scene, &sets)?;
+    let (_, mut fluid) = build(&doc)?;
+    let n = fluid.len();
+    println!(
+        "scene {}: {} fluid, {} total particles, threads {}",
+        scene.display(),
+        fluid.count(Kind::Fluid),
+        n,
+        rayon::current_num_threads()
+    );
+    let mut loaded = false;
+    if let Some(c) = &cache {
+        if let Ok(bytes) = std::fs::read(c) {
+            let s: FluidState = rmp_serde::from_slice(&bytes)?;
+            if (s.t - t0).abs() < 1e-9 {
+                fluid.set_state(s)?;
+                loaded = true;
+                println!("loaded state at t = {t0} from {}", c.display());
+            }
+        }
+    }
+    if !loaded && t0 > 0.0 {
+        let w = Instant::now();
+        let mut steps = 0u64;
+        fluid.advance_to(t0, None, |_| steps += 1)?;
+        println!(
+            "warm-up to t = {t0}: {steps} steps in {:.1} s",
+            w.elapsed().as_secs_f64()
+        );
+        if let Some(c) = &cache {
+            std::fs::write(c, rmp_serde::to_vec_named(fluid.state())?)?;
+        }
+    }
+    let cols = fluid.probe_columns();
+    let mut maxv = vec![(f64::NEG_INFINITY, 0.0); cols.len()];
+    let mut stats: Vec<StepStats> = Vec::new();
+    let mut wall: Vec<f64> = Vec::new();
+    let w = Instant::now();
+    while fluid.state().t < t1 - 1e-12 {
+        let dt = fluid.dt_allowed().min(t1 - fluid.state().t);
+        let ts = Instant::now();
+        let st = fluid.step(dt, None)?;
+        wall.push(ts.elapsed().as_secs_f64());
+        stats.push(st);
+        let v = fluid.probe_values();
+        for (m, x) in maxv.iter_mut().zip(&v) {
+            if *x > m.0 {
+                *m = (*x, fluid.state().t);
+            }
+        }
+    }
+    let total = w.elapsed().as_secs_f64();
+    let k = stats.len().max(1) as f64;
+    let mut per: Vec<f64> = wall.iter().map(|s| s / n as f64 * 1e6).collect();
+    per.sort_by(f64::total_cmp);
+    let median = per.get(per.len() / 2).copied().unwrap_or(f64::NAN);
+    let sum = |f: fn(&StepStats) -> f64| stats.iter().map(f).sum::<f64>();
+    let (ts, te, ta, tv, tc) = (
+        sum(|s| s.time_search),
+        sum(|s| s.time_explicit),
+        sum(|s| s.time_assemble),
+        sum(|s| s.time_solve),
+        sum(|s| s.time_correct),
+    );
+    let tt = ts + te + ta + tv + tc;
+    let its: Vec<f64> = stats.iter().map(|s| s.ppe_iterations as f64).collect();
+    println!(
+        "window {t0}..{t1}: {} steps, {:.2} s wall ({:.1} s per simulated second)",
+        stats.len(),
+        total,
+        total / (t1 - t0)
+    );
+    println!(
+        "µs per particle per step: median {median:.3}, mean {:.3}",
+        total / k / n as f64 * 1e6
+    );
+    println!(
+        "share: search {:.1} %, explicit+surface {:.1} %, PPE assembly {:.1} %, PPE solve {:.1} %, correction {:.1} %",
+        100.0 * ts / tt,
+        100.0 * te / tt,
+        100.0 * ta / tt,
+        100.0 * tv / tt,
+        100.0 * tc / tt
+    );
+    println!(
+        "PPE iterations: mean {:.1}, max {}, rows (mean) {:.0}, unconverged steps {}",
+        its.iter().sum::<f64>() / k,
+        stats.iter().map(|s| s.ppe_iterations).max().unwrap_or(0),
+        stats.iter().map(|s| s.ppe_rows as f64).sum::<f64>() / k,
+        stats.iter().filter(|s| !s.ppe_converged).count()
+    );
+    for (c, (v, t)) in cols.iter().zip(&maxv) {
+        println!("max {c} = {v:.4} at t = {t:.4} s");
+    }
+    Ok(())
+}
