@@ -5,6 +5,7 @@
 //! - [`kernel`]: eq. 1 and the reference constants n0, λ (eqs. 2–5).
 //! - [`geometry`]: tank, water blocks, obstacles, flexible wall patch.
 //! - [`neighbors`]: cell-linked neighbour search.
+//! - [`operators`]: eqs. 2–4 as reference functions.
 //! - [`ppe`]: the PPE's sparse matrix and preconditioned CG.
 //! - [`solver`]: state, the projection step (eqs. 2–6), free surface, safeguards.
 //! - [`probes`]: wall pressure, water height, surge front.
@@ -17,6 +18,7 @@ pub mod config;
 pub mod geometry;
 pub mod kernel;
 pub mod neighbors;
+pub mod operators;
 pub mod participant;
 pub mod ppe;
 pub mod probes;
