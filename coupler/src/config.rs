@@ -67,7 +67,10 @@ pub struct CouplingConfig {
     /// IQN-ILS: how many past windows' columns to reuse. Default 8.
     #[serde(default = "d_reuse")]
     pub reuse: usize,
-    /// IQN-ILS QR filter threshold. Default 1e-8.
+    /// IQN-ILS QR filter threshold: a secant column whose part orthogonal to
+    /// the newer ones is below this fraction of its norm is dropped. Default
+    /// 1e-2 (1e-8 let nearly dependent reused columns blow the iteration up
+    /// on hydrostatic-2d-elastic-wall.toml).
     #[serde(default = "d_filter")]
     pub filter: f64,
     /// KFBI interpolation radius, m. Default 1.5 × the larger of the structure
@@ -120,7 +123,7 @@ fn d_reuse() -> usize {
     8
 }
 fn d_filter() -> f64 {
-    1e-8
+    1e-2
 }
 fn d_sub() -> usize {
     3

@@ -1,0 +1,107 @@
+//! A coupled case with a known answer (issue 4): a 2D tank of water at rest
+//! whose right wall is a clamped–clamped Euler–Bernoulli beam
+//! (`deploy/scenes/hydrostatic-2d-elastic-wall.toml`). At rest the wall
+//! carries q(y) = ρ g (H − y) below the water line and its deflection is
+//! w(u) = ∫ G(u, a) q(a) da / EI with the clamped–clamped Green's function
+//! (Roark: a unit load at a, b = L − a: G = b² u² (3aL − (2a + L)u) / (6L³)
+//! for u ≤ a, and G(u, a) = G(L − u, L − a) beyond). Both the explicit and
+//! the implicit scheme must reach it: tolerance 5 % at three points (the MPS
+//! hydrostatic pressure itself is within 3 % of ρgH, fluid-node's tests).
+
+use coupler::config::{CouplingConfig, SchemeKind};
+use coupler::run::{run, Quiet, RunOptions};
+use coupler::scheme::Coupling;
+use fluid_node::participant::FluidParticipant;
+use scene::SceneDoc;
+use structure_node::participant::StructureParticipant;
+
+const L: f64 = 0.3;
+const H: f64 = 0.2;
+
+fn green(u: f64, a: f64) -> f64 {
+    if u > a {
+        return green(L - u, L - a);
+    }
+    let b = L - a;
+    b * b * u * u * (3.0 * a * L - (2.0 * a + L) * u) / (6.0 * L * L * L)
+}
+
+/// Analytic deflection at height y (beam coordinate u = L − y from the top).
+fn analytic(y: f64) -> f64 {
+    let ei = 1.0e9 * 0.02f64.powi(3) / 12.0;
+    let n = 20_000;
+    let u = L - y;
+    let mut s = 0.0;
+    for k in 0..n {
+        // midpoint rule over the wetted height η ∈ [0, H]
+        let eta = (k as f64 + 0.5) * H / n as f64;
+        let q = 1000.0 * 9.81 * (H - eta);
+        s += green(u, L - eta) * q * H / n as f64;
+    }
+    s / ei
+}
+
+fn run_scheme(scheme: SchemeKind) -> Vec<f64> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/scenes/hydrostatic-2d-elastic-wall.toml"
+    );
+    let doc = SceneDoc::load(
+        std::path::Path::new(path),
+        &["run.end_time=0.4".into(), "run.vtk=false".into()],
+    )
+    .unwrap();
+    let cfg = CouplingConfig {
+        scheme,
+        ..CouplingConfig::default()
+    };
+    let mut c = Coupling::new(
+        Some(Box::new(FluidParticipant::new())),
+        Some(Box::new(StructureParticipant::new())),
+        &doc.text,
+        0,
+        cfg,
+    )
+    .unwrap();
+    let opts = RunOptions {
+        name: "hydrostatic-wall".into(),
+        end_time: 0.4,
+        output_interval: 0.01,
+        vtk: false,
+        out: None,
+    };
+    let r = run(&mut c, &opts, &mut Quiet).unwrap();
+    assert_eq!(r.summary["status"], "ok");
+    // Mean of the last 0.1 s of each displacement probe.
+    let names = ["w_0.05", "w_0.10", "w_0.15"];
+    names
+        .iter()
+        .map(|n| {
+            let i = r.probe_names.iter().position(|p| p == n).unwrap();
+            let tail: Vec<f64> = r
+                .rows
+                .iter()
+                .filter(|(t, _)| *t > 0.3)
+                .map(|(_, v)| v[i])
+                .collect();
+            tail.iter().sum::<f64>() / tail.len() as f64
+        })
+        .collect()
+}
+
+#[test]
+fn elastic_wall_of_a_resting_tank_deflects_as_the_beam_under_hydrostatic_load() {
+    let ys = [0.05, 0.10, 0.15];
+    for scheme in [SchemeKind::Explicit, SchemeKind::Implicit] {
+        let w = run_scheme(scheme);
+        for (y, w) in ys.iter().zip(&w) {
+            let exact = analytic(*y);
+            let err = (w - exact).abs() / exact;
+            eprintln!(
+                "{scheme:?}: w({y}) = {w:.4e}, analytic {exact:.4e}, error {:.2} %",
+                err * 100.0
+            );
+            assert!(err < 0.05, "{scheme:?} at y = {y}: {w:.4e} vs {exact:.4e}");
+        }
+    }
+}
