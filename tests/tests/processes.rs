@@ -1,0 +1,283 @@
+//! Every node as its own process on loopback Zenoh.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tests::{bin, csv, describe, root, run_with_limit, scratch, summary};
+
+fn scene(name: &str) -> PathBuf {
+    root().join("deploy/scenes").join(name)
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("no free port: {e}"))
+}
+
+struct Kill(Vec<Child>);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spawn(cmd: &mut Command, log: &Path) -> Child {
+    let f = std::fs::File::create(log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    let g = f.try_clone().unwrap_or_else(|e| panic!("{e}"));
+    cmd.stdin(Stdio::null())
+        .stdout(f)
+        .stderr(g)
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {cmd:?}: {e}"))
+}
+
+const WALL: &str = "hydrostatic-2d-elastic-wall.toml";
+
+/// The coupler starts fluid-node and structure-node as processes; the run
+/// over Zenoh gives the same probes, byte for byte, as the run in one process.
+#[test]
+fn coupled_run_over_zenoh_equals_in_process_run() {
+    let zen = scratch("zenoh-run");
+    let inp = scratch("in-process-run");
+    let sets = [
+        "--set",
+        "run.end_time=0.1",
+        "--set",
+        "run.output_interval=0.005",
+    ];
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .arg("run")
+            .arg(scene(WALL))
+            .arg("--out")
+            .arg(&zen)
+            .args(sets),
+        Duration::from_secs(180),
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .arg("run")
+            .arg(scene(WALL))
+            .arg("--out")
+            .arg(&inp)
+            .arg("--in-process")
+            .args(sets),
+        Duration::from_secs(180),
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let a = std::fs::read_to_string(zen.join("probes.csv")).unwrap_or_default();
+    let b = std::fs::read_to_string(inp.join("probes.csv")).unwrap_or_default();
+    assert!(a.lines().count() > 10, "{a}");
+    assert_eq!(a, b, "Zenoh and in-process probes differ");
+    let s = summary(&zen);
+    assert_eq!(s["status"], "ok");
+    assert_eq!(s["scheme"], "implicit/iqn-ils");
+    assert!(s["windows"].as_u64().unwrap_or(0) >= 200);
+    assert!(s["mean_iterations"].as_f64().unwrap_or(0.0) >= 1.0);
+    let (h, rows) = csv(&zen.join("coupling.csv"));
+    assert_eq!(&h[..5], &["window", "t", "dt", "iterations", "residual"]);
+    assert_eq!(rows.len() as u64, s["windows"].as_u64().unwrap_or(0));
+    for f in [
+        "fluid.pvd",
+        "structure.pvd",
+        "fluid-node.log",
+        "structure-node.log",
+        "scene.toml",
+    ] {
+        assert!(zen.join(f).exists(), "{f} missing");
+    }
+}
+
+/// The Python structure node (deploy/external/structure_node.py, written
+/// from PROTOCOL.md) replaces the Rust one: the coupler attaches to it and
+/// to a fluid node started by hand, and the wall settles at the analytic
+/// hydrostatic deflection (see coupler/tests/hydrostatic_wall.rs) within 5 %.
+#[test]
+fn python_structure_node_replaces_the_rust_one() {
+    let out = scratch("python-node");
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let run = format!("py-{}", std::process::id());
+    let mut coupler = Command::new(bin("coupler"));
+    coupler
+        .arg("run")
+        .arg(scene(WALL))
+        .arg("--out")
+        .arg(&out)
+        .args(["--attach", "--listen", &ep, "--run-id", &run])
+        .args(["--set", "run.end_time=0.4", "--set", "run.vtk=false"]);
+    let mut kids = Kill(vec![]);
+    let c = spawn(&mut coupler, &out.join("coupler.log"));
+    kids.0.push(spawn(
+        Command::new(bin("fluid-node")).args(["serve", "--run-id", &run, "--connect", &ep]),
+        &out.join("fluid.log"),
+    ));
+    kids.0.push(spawn(
+        Command::new("python3")
+            .arg(root().join("deploy/external/structure_node.py"))
+            .args(["--run", &run, "--connect", &ep]),
+        &out.join("python.log"),
+    ));
+    let o = wait(c, Duration::from_secs(300));
+    let log = std::fs::read_to_string(out.join("coupler.log")).unwrap_or_default();
+    let pylog = std::fs::read_to_string(out.join("python.log")).unwrap_or_default();
+    assert!(o, "coupler failed:\n{log}\n--- python\n{pylog}");
+    let s = summary(&out);
+    assert_eq!(s["status"], "ok", "{s}");
+    let (h, rows) = csv(&out.join("probes.csv"));
+    let i = h.iter().position(|c| c == "w_0.10").unwrap_or(0);
+    let tail: Vec<f64> = rows.iter().filter(|r| r[0] > 0.3).map(|r| r[i]).collect();
+    let w = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
+    // Clamped–clamped beam, L = 0.3 m, EI = 1e9·0.02³/12, q = ρg(0.2 − y):
+    // w(0.10) = 1.5760e-5 m (the Green's function integral of hydrostatic_wall.rs).
+    let exact = 1.5760e-5;
+    assert!(
+        (w - exact).abs() / exact < 0.05,
+        "w(0.10) = {w:.4e}, analytic {exact:.4e}"
+    );
+}
+
+fn wait(mut c: Child, limit: Duration) -> bool {
+    let start = Instant::now();
+    loop {
+        if let Ok(Some(st)) = c.try_wait() {
+            return st.success();
+        }
+        if start.elapsed() > limit {
+            let _ = c.kill();
+            let _ = c.wait();
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A node killed mid-run: the coupler stops within 15 s with a non-zero
+/// exit code and an error naming the node and the window, and keeps every
+/// row written so far.
+#[test]
+fn killed_fluid_node_stops_the_coupler_with_a_clear_error() {
+    let out = scratch("killed-node");
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let run = format!("kill-{}", std::process::id());
+    let mut coupler = Command::new(bin("coupler"));
+    coupler
+        .arg("run")
+        .arg(scene(WALL))
+        .arg("--out")
+        .arg(&out)
+        .args(["--attach", "--listen", &ep, "--run-id", &run])
+        .args(["--set", "run.end_time=100", "--set", "run.vtk=false"]);
+    let mut c = spawn(&mut coupler, &out.join("coupler.log"));
+    let mut fluid = spawn(
+        Command::new(bin("fluid-node")).args(["serve", "--run-id", &run, "--connect", &ep]),
+        &out.join("fluid.log"),
+    );
+    let _structure = Kill(vec![spawn(
+        Command::new(bin("structure-node")).args(["serve", "--run-id", &run, "--connect", &ep]),
+        &out.join("structure.log"),
+    )]);
+    // Wait until the run is well under way.
+    let start = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(out.join("probes.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if n > 5 {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let _ = fluid.kill();
+    let _ = fluid.wait();
+    let killed = Instant::now();
+    let ok = loop {
+        if let Ok(Some(st)) = c.try_wait() {
+            break st;
+        }
+        if killed.elapsed() > Duration::from_secs(30) {
+            let _ = c.kill();
+            panic!("coupler still running 30 s after the fluid node was killed");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let took = killed.elapsed();
+    assert!(took < Duration::from_secs(15), "took {took:?}");
+    assert!(!ok.success());
+    let log = std::fs::read_to_string(out.join("coupler.log")).unwrap_or_default();
+    assert!(log.contains("fluid") && log.contains("window"), "{log}");
+    let s = summary(&out);
+    assert_eq!(s["status"], "error");
+    let rows = std::fs::read_to_string(out.join("probes.csv")).unwrap_or_default();
+    assert!(rows.lines().count() > 5, "rows lost");
+}
+
+/// A broken scene: exit code 2 and an error naming the file, line and key.
+#[test]
+fn broken_scene_is_refused_naming_the_key() {
+    let dir = scratch("broken-scene");
+    let text = std::fs::read_to_string(scene(WALL)).unwrap_or_default();
+    let broken = text.replace("tolerance = 1e-4", "tolerance = 1e-4\ntolerence = 3");
+    let p = dir.join("broken.toml");
+    std::fs::write(&p, broken).unwrap_or_else(|e| panic!("{e}"));
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .arg("run")
+            .arg(&p)
+            .arg("--out")
+            .arg(dir.join("out")),
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("tolerence") && err.contains("broken.toml:"),
+        "{err}"
+    );
+    // A bad value inside a node's section is refused by that node, named too.
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .arg("run")
+            .arg(scene(WALL))
+            .arg("--in-process")
+            .args(["--set", "structure.thickness=-1"])
+            .arg("--out")
+            .arg(dir.join("out2")),
+        Duration::from_secs(60),
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", describe(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("thickness"),
+        "{}",
+        describe(&o)
+    );
+}
+
+/// `coupler run` with no scene runs the embedded default (here cut short).
+#[test]
+fn default_scene_runs() {
+    let out = scratch("default");
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .args(["run", "--out"])
+            .arg(&out)
+            .args(["--set", "run.end_time=0.05"]),
+        Duration::from_secs(180),
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let s = summary(&out);
+    assert_eq!(s["status"], "ok");
+    assert_eq!(s["name"], "default-elastic-small");
+    assert!(out.join("fluid.pvd").exists() && out.join("structure.pvd").exists());
+}
