@@ -163,6 +163,19 @@ class Line:
             o[2 * e : 2 * e + 4] = v
         return out
 
+    def corner_rows(self, order):
+        """For every node: the rows of the `order`-th derivative evaluated at
+        that node from the element on its left (index 0) and on its right
+        (index 1); None where there is no such element."""
+        out = [[None] * (self.n + 1), [None] * (self.n + 1)]
+        for e in range(self.n):
+            for side, xi, node in ((1, 0.0, e), (0, 1.0, e + 1)):
+                vals = hermite(xi, self.h)[order]
+                row = np.zeros(self.M0.shape[0])
+                row[2 * e : 2 * e + 4] = vals
+                out[side][node] = row
+        return out
+
     def nodal(self, phi):
         """Values of w at the nodes of each column of phi."""
         return phi[0::2, :]
@@ -375,6 +388,37 @@ class Model:
         txy = -self.E * z / (1 + self.nu) * wst
         return math.sqrt(max(sx * sx - sx * sy + sy * sy + 3 * txy * txy, 0.0))
 
+    def nodal_von_mises(self, q):
+        """Von Mises stress at each node: the mean of the values at that
+        corner of its adjacent elements (as the Rust node)."""
+        if self.kind == "beam":
+            rows = self.lx.corner_rows(2)
+            out = np.zeros(self.nu_e + 1)
+            for i in range(self.nu_e + 1):
+                vals = [self.E * 0.5 * self.h * abs(float(r @ self.px @ q)) for r in (rows[0][i], rows[1][i]) if r is not None]
+                out[i] = sum(vals) / len(vals)
+            return out
+        c = (self.psi @ q).reshape(self.px.shape[1], self.py.shape[1])
+        rx = [self.lx.corner_rows(k) for k in range(3)]
+        ry = [self.ly.corner_rows(k) for k in range(3)]
+        z = 0.5 * self.h
+        cc = self.E * z / (1 - self.nu**2)
+        out = np.zeros((self.nv_e + 1, self.nu_e + 1))
+        for j in range(self.nv_e + 1):
+            for i in range(self.nu_e + 1):
+                vals = []
+                for sx in (0, 1):
+                    for sy in (0, 1):
+                        if rx[0][sx][i] is None or ry[0][sy][j] is None:
+                            continue
+                        ev = lambda kx, ky: float(rx[kx][sx][i] @ self.px @ c @ (ry[ky][sy][j] @ self.py))  # noqa: E731
+                        wss, wtt, wst = ev(2, 0), ev(0, 2), ev(1, 1)
+                        sxx, syy = -cc * (wss + self.nu * wtt), -cc * (wtt + self.nu * wss)
+                        txy = -self.E * z / (1 + self.nu) * wst
+                        vals.append(math.sqrt(max(sxx * sxx - sxx * syy + syy * syy + 3 * txy * txy, 0.0)))
+                out[j, i] = sum(vals) / len(vals)
+        return out.reshape(-1)
+
     def scene_load(self, t):
         q = np.zeros(len(self.omega2))
         for vec, tf in self.loads:
@@ -491,7 +535,10 @@ class StructureParticipant:
             "t": self.t,
             "points": m.nodes.tolist(),
             "quads": m.quads,
-            "scalars": [{"name": "displacement", "components": 3, "values": f64s_out(np.outer(w, m.n))}],
+            "scalars": [
+                {"name": "displacement", "components": 3, "values": f64s_out(np.outer(w, m.n))},
+                {"name": "von_mises", "components": 1, "values": f64s_out(m.nodal_von_mises(self.q))},
+            ],
         }
 
     def save_state(self):

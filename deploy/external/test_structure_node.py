@@ -13,6 +13,7 @@ import pathlib
 import unittest
 
 import msgpack
+import numpy as np
 
 _spec = importlib.util.spec_from_file_location("structure_node", pathlib.Path(__file__).with_name("structure_node.py"))
 sn = importlib.util.module_from_spec(_spec)
@@ -32,6 +33,18 @@ class Mechanics(unittest.TestCase):
         w1 = (math.pi / L) ** 2 * math.sqrt(EI / (rho * b * h))
         self.assertLess(abs(math.sqrt(m.omega2[0]) / w1 - 1), 1e-4)
 
+    def test_beam_nodal_stress_is_the_bending_stress(self):
+        # static mid-span load P: M(x) = P x / 2 left of the middle; the FE
+        # solution is exact (w is cubic per element), so at x = L/4
+        # sigma = M (h/2) / I with I = b h^3 / 12
+        L, E, h, rho, b, P = 2.0, 2e11, 0.02, 7800.0, 0.1, 100.0
+        m = sn.Model(dict(kind="beam", size=[L], elements=[20], thickness=h, density=rho, youngs_modulus=E,
+                          width=b, dt=1e-3, edges=dict(u_min=SS, u_max=SS)), [], 16)
+        q = m.W[10] * P / m.omega2
+        vm = m.nodal_von_mises(q)
+        sigma = (P * (L / 4) / 2) * (h / 2) / (b * h**3 / 12)
+        self.assertLess(abs(vm[5] / sigma - 1), 1e-6)
+
     def test_plate_static_and_first_frequency(self):
         a, h, E, nu, rho = 1.0, 0.01, 2e11, 0.3, 7800.0
         m = sn.Model(dict(kind="plate", size=[a, a], elements=[10, 10], thickness=h, density=rho, youngs_modulus=E,
@@ -41,6 +54,10 @@ class Mechanics(unittest.TestCase):
         self.assertLess(abs(w[c] * m.D / a**2 / 0.01160 - 1), 1e-2)
         w11 = 2 * math.pi**2 / a**2 * math.sqrt(m.D / (rho * h))
         self.assertLess(abs(math.sqrt(m.omega2[0]) / w11 - 1), 1e-3)
+        vm = m.nodal_von_mises(m.W[c] / m.omega2)
+        self.assertEqual(vm.shape, (121,))
+        self.assertTrue(np.all(np.isfinite(vm)))
+        self.assertEqual(vm.argmax(), c)  # the stress peaks under the load
 
 
 class Protocol(unittest.TestCase):

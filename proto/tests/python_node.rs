@@ -235,6 +235,9 @@ fn python_plate_matches_the_navier_centre_deflection_and_speaks_the_protocol() {
     assert_eq!(snap.points.len(), nn);
     assert_eq!(snap.quads.len(), ne * ne);
     assert_eq!(snap.quads[0], [0, 1, ne as u32 + 2, ne as u32 + 1]);
+    let vm = field(&snap.scalars, "von_mises").expect("von_mises in the snapshot");
+    assert_eq!((vm.components, vm.values.len()), (1, nn));
+    assert!(vm.values.iter().all(|v| v.is_finite() && *v >= 0.0));
 
     // errors: wrong time, wrong size, another version, garbage
     let err = remote
