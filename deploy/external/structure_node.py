@@ -25,6 +25,7 @@ its normal component acts on w); output `displacement`, `velocity`
 Usage:
   structure_node.py --run RUN [--connect tcp/127.0.0.1:7447] [--listen EP]
                     [--zenoh-config FILE] [--modes-per-direction 16]
+                    [--exit-with-coupler]
 """
 
 import argparse
@@ -664,6 +665,8 @@ def main(argv=None):
     ap.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     ap.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     ap.add_argument("--mode", choices=["peer", "client"], help="zenoh mode")
+    ap.add_argument("--exit-with-coupler", action="store_true",
+                    help="stop when the coupler's token fsi/<run>/coupler/alive, once seen, drops")
     ap.add_argument("--modes-per-direction", type=int, default=16, help="plate: 1D modes per direction in the Ritz basis")
     args = ap.parse_args(argv)
     run = args.run
@@ -682,6 +685,18 @@ def main(argv=None):
 
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    watch = None
+    if args.exit_with_coupler:
+        seen = []
+
+        def on_coupler(sample):
+            if sample.kind == zenoh.SampleKind.PUT:
+                seen.append(1)
+            elif seen:
+                print("structure_node.py: the coupler left, stopping", file=sys.stderr, flush=True)
+                stop.append(1)
+
+        watch = session.liveliness().declare_subscriber(f"fsi/{run}/coupler/alive", on_coupler, history=True)
     participant = StructureParticipant(args.modes_per_direction)
     code = 0
     try:
@@ -699,6 +714,8 @@ def main(argv=None):
                 break
     except KeyboardInterrupt:
         code = 130
+    if watch is not None:
+        watch.undeclare()
     token.undeclare()
     for q in queryables:
         q.undeclare()

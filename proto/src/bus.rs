@@ -27,7 +27,7 @@ use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 use crate::codec::{self, decode_request};
-use crate::keys::{alive_key, validate_run_id, verb_key, Verb};
+use crate::keys::{alive_key, coupler_alive_key, validate_run_id, verb_key, Verb};
 use crate::{
     Advance, AdvanceReply, Configure, ConfigureReply, Empty, ErrorKind, FinalizeReply, Hello,
     HelloReply, Participant, ParticipantError, Role, Snapshot, StateBlob, PROTOCOL_VERSION,
@@ -351,10 +351,42 @@ impl Bus {
     /// in arrival order.
     pub fn serve(
         &self,
-        mut participant: Box<dyn Participant>,
+        participant: Box<dyn Participant>,
         role: Role,
         shutdown: &AtomicBool,
     ) -> Result<ServeEnd, BusError> {
+        self.serve_with(participant, role, shutdown, ServeOptions::default())
+    }
+
+    /// Declare the coupler's liveliness token `fsi/<run>/coupler/alive`;
+    /// it lives as long as the returned value (and the session).
+    pub fn announce_coupler(&self) -> Result<CouplerPresence, BusError> {
+        let key = coupler_alive_key(&self.run);
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(&key)
+            .wait()
+            .map_err(|e| BusError::Declare {
+                what: format!("liveliness token {key}"),
+                message: e.to_string(),
+            })?;
+        Ok(CouplerPresence { _token: token })
+    }
+
+    /// [`Bus::serve`] with options.
+    pub fn serve_with(
+        &self,
+        mut participant: Box<dyn Participant>,
+        role: Role,
+        shutdown: &AtomicBool,
+        options: ServeOptions,
+    ) -> Result<ServeEnd, BusError> {
+        let coupler = if options.exit_when_coupler_leaves {
+            Some(Link::watch_key(self, coupler_alive_key(&self.run))?)
+        } else {
+            None
+        };
         let (tx, rx) = mpsc::channel::<(Verb, Query)>();
         let mut queryables = Vec::with_capacity(Verb::ALL.len());
         for verb in Verb::ALL {
@@ -390,6 +422,10 @@ impl Bus {
         let end = loop {
             if shutdown.load(Ordering::SeqCst) {
                 break Ok(ServeEnd::Shutdown);
+            }
+            if coupler.as_ref().is_some_and(Link::lost) {
+                tracing::warn!(run = %self.run, %role, "the coupler's liveliness token dropped");
+                break Ok(ServeEnd::CouplerLost);
             }
             match rx.recv_timeout(Duration::from_millis(50)) {
                 Ok((verb, query)) => {
@@ -440,6 +476,23 @@ pub enum ServeEnd {
     Finalized,
     /// The shutdown flag was set.
     Shutdown,
+    /// The coupler's token `fsi/<run>/coupler/alive` was seen and then
+    /// dropped (only with [`ServeOptions::exit_when_coupler_leaves`]).
+    CouplerLost,
+}
+
+/// Options of [`Bus::serve_with`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ServeOptions {
+    /// Stop serving when the coupler's liveliness token, once seen, drops
+    /// (so nodes do not outlive a crashed coupler). A coupler that was never
+    /// seen does not stop the node.
+    pub exit_when_coupler_leaves: bool,
+}
+
+/// The coupler's liveliness token; dropping it withdraws the token.
+pub struct CouplerPresence {
+    _token: zenoh::liveliness::LivelinessToken,
 }
 
 /// Open a session as `cfg` says, serve `participant` as `role` until it is
@@ -450,8 +503,19 @@ pub fn serve_blocking(
     cfg: &BusConfig,
     shutdown: &AtomicBool,
 ) -> Result<ServeEnd, BusError> {
+    serve_blocking_with(participant, role, cfg, shutdown, ServeOptions::default())
+}
+
+/// [`serve_blocking`] with options.
+pub fn serve_blocking_with(
+    participant: Box<dyn Participant>,
+    role: Role,
+    cfg: &BusConfig,
+    shutdown: &AtomicBool,
+    options: ServeOptions,
+) -> Result<ServeEnd, BusError> {
     let bus = Bus::open(cfg)?;
-    let end = bus.serve(participant, role, shutdown);
+    let end = bus.serve_with(participant, role, shutdown, options);
     if matches!(end, Ok(ServeEnd::Finalized)) {
         // Let the finalize reply leave before the transport closes.
         std::thread::sleep(Duration::from_millis(100));
@@ -623,7 +687,10 @@ struct Link {
 
 impl Link {
     fn watch(bus: &Bus, role: Role) -> Result<Link, BusError> {
-        let key = alive_key(&bus.run, role);
+        Link::watch_key(bus, alive_key(&bus.run, role))
+    }
+
+    fn watch_key(bus: &Bus, key: String) -> Result<Link, BusError> {
         let state = Arc::new((Mutex::new(LinkState::default()), Condvar::new()));
         let cb_state = state.clone();
         let subscriber = bus

@@ -100,6 +100,12 @@ pub fn alive_key(run: &str, role: Role) -> String {
     format!("{PREFIX}/{run}/{}/{ALIVE}", role.as_str())
 }
 
+/// `fsi/<run>/coupler/alive`: the coupler's own liveliness token (optional;
+/// nodes may stop serving when it drops).
+pub fn coupler_alive_key(run: &str) -> String {
+    format!("{PREFIX}/{run}/coupler/{ALIVE}")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -111,6 +117,7 @@ mod tests {
             "fsi/r1/structure/write_checkpoint"
         );
         assert_eq!(alive_key("r1", Role::Fluid), "fsi/r1/fluid/alive");
+        assert_eq!(coupler_alive_key("r1"), "fsi/r1/coupler/alive");
         for v in Verb::ALL {
             assert_eq!(Verb::from_wire(v.as_str()), Some(v));
         }

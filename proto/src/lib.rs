@@ -18,7 +18,7 @@ pub mod bus;
 #[cfg(feature = "bus")]
 pub mod node;
 
-pub use keys::{alive_key, verb_key, Verb};
+pub use keys::{alive_key, coupler_alive_key, verb_key, Verb};
 pub use messages::*;
 
 /// Version of the protocol spoken by this crate. A peer with another version

@@ -678,3 +678,56 @@ fn a_node_of_the_wrong_role_is_refused_at_connect() {
     );
     let _ = bus_s.close();
 }
+
+#[test]
+fn a_node_stops_serving_when_the_coupler_leaves_and_a_restarted_node_reattaches() {
+    use proto::bus::ServeOptions;
+    let port = free_port();
+    let node_bus = Bus::open(&BusConfig::new("orphan").listen_on(format!("tcp/127.0.0.1:{port}")))
+        .expect("node session");
+    let stop = Arc::new(AtomicBool::new(false));
+    let (nb, ns) = (node_bus.clone(), stop.clone());
+    let opts = ServeOptions {
+        exit_when_coupler_leaves: true,
+    };
+    let t = std::thread::spawn(move || {
+        nb.serve_with(Box::new(Toy::new("first")), Role::Structure, &ns, opts)
+    });
+    let coupler = client("orphan", port);
+    let presence = coupler.announce_coupler().expect("coupler token");
+    let mut remote = coupler.connect(Role::Structure, quick()).expect("connect");
+    assert_eq!(remote.hello().name, "first");
+    // the coupler goes away: the node stops by itself
+    drop(presence);
+    let _ = coupler.close();
+    let t0 = Instant::now();
+    assert_eq!(
+        t.join().expect("thread").expect("serve"),
+        ServeEnd::CouplerLost
+    );
+    assert!(
+        t0.elapsed() < Duration::from_secs(3),
+        "took {:?}",
+        t0.elapsed()
+    );
+    assert!(remote.write_checkpoint().is_err());
+
+    // a new coupler and a restarted node on the same run re-attach
+    let (nb, ns) = (node_bus.clone(), stop.clone());
+    let t = std::thread::spawn(move || {
+        nb.serve_with(Box::new(Toy::new("second")), Role::Structure, &ns, opts)
+    });
+    let coupler = client("orphan", port);
+    let _presence = coupler.announce_coupler().expect("coupler token");
+    let mut remote = coupler
+        .connect(Role::Structure, quick())
+        .expect("reconnect");
+    assert_eq!(remote.hello().name, "second");
+    remote.finalize().expect("finalize");
+    assert_eq!(
+        t.join().expect("thread").expect("serve"),
+        ServeEnd::Finalized
+    );
+    let _ = coupler.close();
+    let _ = node_bus.close();
+}

@@ -308,3 +308,47 @@ fn a_killed_python_node_is_detected_quickly() {
     assert!(err.message.contains("structure node"), "{}", err.message);
     assert_eq!(err.kind, ErrorKind::Unavailable, "{}", err.message);
 }
+
+/// With --exit-with-coupler the Python node exits by itself when the
+/// coupler's liveliness token drops.
+#[test]
+fn the_python_node_exits_when_the_coupler_leaves() {
+    python_ready();
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let bus =
+        Bus::open(&BusConfig::new("py-orphan").listen_on(ep.clone())).expect("coupler session");
+    let presence = bus.announce_coupler().expect("coupler token");
+    let child = Command::new("python3")
+        .arg(script())
+        .args([
+            "--run",
+            "py-orphan",
+            "--connect",
+            &ep,
+            "--exit-with-coupler",
+        ])
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("start structure_node.py");
+    let mut node = Node(child);
+    let mut remote = bus.connect(Role::Structure, timeouts()).expect("connect");
+    // alive: it answers, with a state error (not configured)
+    assert_eq!(
+        remote.write_checkpoint().unwrap_err().kind,
+        ErrorKind::State
+    );
+    drop(presence);
+    let t0 = Instant::now();
+    loop {
+        if let Some(status) = node.0.try_wait().expect("try_wait") {
+            assert!(status.success(), "{status}");
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the node did not exit"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
