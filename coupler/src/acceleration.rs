@@ -13,8 +13,10 @@
 //!   of up to `reuse` past windows, `α = argmin |V α + r|`, `x ← x̃ + W α`,
 //!   with a QR filter dropping nearly dependent columns (preCICE's QR1 filter).
 
+use serde::{Deserialize, Serialize};
+
 /// Which acceleration, with its parameters.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Method {
     Constant {
         omega: f64,
@@ -29,8 +31,9 @@ pub enum Method {
     },
 }
 
-/// Acceleration state for a run.
-#[derive(Clone, Debug)]
+/// Acceleration state for a run (serializable: restart files keep it, so
+/// that a resumed run repeats the uninterrupted one bit for bit).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Accelerator {
     method: Method,
     omega: f64,

@@ -86,8 +86,9 @@ pub struct CouplingConfig {
     /// Default true.
     #[serde(default = "d_true")]
     pub skip_dry: bool,
-    /// Every N windows the nodes save their state into the output directory
-    /// (`checkpoint/`), for `coupler run --resume`. 0 = never. Default 0.
+    /// Restart checkpoints: at the first output time after every N windows
+    /// the coupler and both nodes save their states into `OUT/checkpoint/`,
+    /// for `coupler run --resume OUT`. 0 = never. Default 0.
     #[serde(default)]
     pub checkpoint_interval: u64,
     /// Time limit for one `advance` call over the bus, s. Default 600.

@@ -75,6 +75,10 @@ struct RunArgs {
     /// Worker threads per solver (0 = all cores).
     #[arg(long, default_value_t = 0)]
     threads: u32,
+    /// Continue the killed run in this output directory from its last
+    /// checkpoint (`coupling.checkpoint_interval`), with the scene it saved.
+    #[arg(long, value_name = "OUT", conflicts_with_all = ["scene", "sets"])]
+    resume: Option<PathBuf>,
     /// Seconds to wait for attached nodes to appear.
     #[arg(long, default_value_t = 60.0)]
     wait: f64,
@@ -277,15 +281,19 @@ impl Drop for Bar {
     }
 }
 
-fn run_cmd(args: RunArgs) -> Result<ExitCode> {
-    let doc = match &args.scene {
-        Some(p) => SceneDoc::load(p, &args.sets)?,
-        None => SceneDoc::from_text(
+fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
+    let doc = match (&args.resume, &args.scene) {
+        (Some(dir), _) => SceneDoc::load(&dir.join("scene.toml"), &[])?,
+        (None, Some(p)) => SceneDoc::load(p, &args.sets)?,
+        (None, None) => SceneDoc::from_text(
             "<embedded:default-elastic-small>",
             DEFAULT_SCENE,
             &args.sets,
         )?,
     };
+    if let Some(dir) = &args.resume {
+        args.out = dir.clone();
+    }
     let sc: CouplerScene = doc.parse()?;
     sc.run.validate(&doc)?;
     scene::validate_probes(&doc, &sc.probe)?;
@@ -294,7 +302,9 @@ fn run_cmd(args: RunArgs) -> Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating output directory {}", args.out.display()))?;
     // Keep the exact scene that ran next to its results.
-    std::fs::write(args.out.join("scene.toml"), &doc.text).context("writing scene.toml")?;
+    if args.resume.is_none() {
+        std::fs::write(args.out.join("scene.toml"), &doc.text).context("writing scene.toml")?;
+    }
 
     let needs = |has: bool| has.then_some(());
     let roles: Vec<Role> = [
@@ -392,6 +402,7 @@ fn run_cmd(args: RunArgs) -> Result<ExitCode> {
         _bus = Some(bus);
     }
 
+    let checkpoint_interval = cfg.checkpoint_interval;
     let mut coupling = match Coupling::new(fluid, structure, &doc.text, args.threads, cfg) {
         Ok(c) => c,
         Err(e) => return Ok(report_error(&e)),
@@ -402,6 +413,8 @@ fn run_cmd(args: RunArgs) -> Result<ExitCode> {
         output_interval: sc.run.output_interval,
         vtk: sc.run.vtk,
         out: Some(args.out.clone()),
+        checkpoint_interval,
+        resume: args.resume.is_some(),
     };
     let mut bar = Bar::new(sc.run.end_time);
     let result = run(&mut coupling, &opts, &mut bar);

@@ -5,10 +5,11 @@
 //! `summary.json` is rewritten atomically at the end (status `ok`) or on
 //! error (status `error` with the message), so a failed run keeps all it had.
 
-use crate::scheme::{Coupling, CouplingError, WindowReport};
+use crate::scheme::{CouplerState, Coupling, CouplingError, WindowReport};
 use proto::Role;
 use scene::output::{write_summary, ProbeWriter};
 use scene::vtk::{write_vtp, PointData, PvdSeries};
+use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -23,7 +24,24 @@ pub struct RunOptions {
     pub vtk: bool,
     /// Output directory; None keeps everything in memory (tests).
     pub out: Option<PathBuf>,
+    /// Write a restart checkpoint (`OUT/checkpoint/`) at the first output
+    /// time after every this many windows; 0 = never.
+    pub checkpoint_interval: u64,
+    /// Continue from `OUT/checkpoint/` instead of starting at t = 0.
+    pub resume: bool,
 }
+
+/// What a restart checkpoint holds besides the participants' own states.
+#[derive(Serialize, Deserialize)]
+struct RestartMeta {
+    version: u32,
+    coupler: CouplerState,
+    k_out: u64,
+    fluid_pvd: Vec<(f64, String)>,
+    structure_pvd: Vec<(f64, String)>,
+}
+
+const RESTART_VERSION: u32 = 1;
 
 /// Called after every window (progress bars, logs).
 pub trait Progress {
@@ -80,6 +98,43 @@ impl Outputs {
                 dir: None,
             }),
         }
+    }
+
+    /// Reopen the files of an interrupted run at its checkpoint.
+    fn resume(
+        dir: &Path,
+        names: Vec<String>,
+        meta: &RestartMeta,
+        vtk: bool,
+    ) -> std::io::Result<Self> {
+        let t = meta.coupler.t;
+        let probes = ProbeWriter::resume(dir, names, t)?;
+        // coupling.csv: keep the windows before the checkpoint.
+        let text = std::fs::read_to_string(dir.join("coupling.csv")).unwrap_or_default();
+        let mut c = BufWriter::new(File::create(dir.join("coupling.csv"))?);
+        writeln!(
+            c,
+            "window,t,dt,iterations,residual,converged,skipped_structure"
+        )?;
+        for line in text.lines().skip(1) {
+            let w: u64 = line
+                .split(',')
+                .next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(u64::MAX);
+            if w < meta.coupler.window {
+                writeln!(c, "{line}")?;
+            }
+        }
+        c.flush()?;
+        Ok(Self {
+            probes,
+            coupling: Some(c),
+            fluid_vtk: vtk.then(|| PvdSeries::resume(dir, "fluid", meta.fluid_pvd.clone())),
+            structure_vtk: vtk
+                .then(|| PvdSeries::resume(dir, "structure", meta.structure_pvd.clone())),
+            dir: Some(dir.to_path_buf()),
+        })
     }
 
     fn window(&mut self, r: &WindowReport) -> std::io::Result<()> {
@@ -166,9 +221,18 @@ pub fn run(
 ) -> Result<RunResult, CouplingError> {
     let start = Instant::now();
     let names = c.probe_names();
-    let mut out = Outputs::new(opts, names.clone())?;
+    let mut k_out = 1;
+    let mut out = match (&opts.out, opts.resume) {
+        (Some(dir), true) => {
+            let meta = load_checkpoint(c, dir)?;
+            k_out = meta.k_out;
+            tracing::info!(t = meta.coupler.t, window = meta.coupler.window, "resuming");
+            Outputs::resume(dir, names.clone(), &meta, opts.vtk)?
+        }
+        _ => Outputs::new(opts, names.clone())?,
+    };
     let mut rows = Vec::new();
-    let result = drive(c, opts, progress, &mut out, &mut rows);
+    let result = drive(c, opts, progress, &mut out, &mut rows, k_out);
     let wall = start.elapsed().as_secs_f64();
     let windows = c.windows();
     let mut summary = serde_json::json!({
@@ -218,12 +282,15 @@ fn drive(
     progress: &mut dyn Progress,
     out: &mut Outputs,
     rows: &mut Vec<(f64, Vec<f64>)>,
+    mut k_out: u64,
 ) -> Result<(), CouplingError> {
     // Initial state: probes are not known before the first advance, so the
     // first row is written after the first output interval; snapshots start at t = 0.
-    out.snapshot(c, 0.0)?;
+    if !opts.resume {
+        out.snapshot(c, 0.0)?;
+    }
     let eps = 1e-9 * opts.output_interval;
-    let mut k_out: u64 = 1;
+    let mut last_ckpt = c.windows();
     while c.time() < opts.end_time - eps {
         let next_out = (k_out as f64 * opts.output_interval).min(opts.end_time);
         let dt = c.next_dt(next_out - c.time());
@@ -236,7 +303,115 @@ fn drive(
             rows.push((c.time(), values));
             out.snapshot(c, c.time())?;
             k_out += 1;
+            if opts.checkpoint_interval > 0 && c.windows() - last_ckpt >= opts.checkpoint_interval {
+                if let Some(dir) = &out.dir {
+                    save_checkpoint(c, dir, k_out, out)?;
+                    last_ckpt = c.windows();
+                }
+            }
         }
     }
     Ok(())
+}
+
+fn participant_err(
+    role: Role,
+    verb: &'static str,
+    c: &Coupling,
+) -> impl FnOnce(proto::ParticipantError) -> CouplingError {
+    let (window, t) = (c.windows(), c.time());
+    move |source| CouplingError::Participant {
+        role: role.as_str(),
+        verb,
+        window,
+        t,
+        source,
+    }
+}
+
+/// Write `dir/checkpoint/` (through a temporary directory renamed into
+/// place, so a kill during the write leaves the previous checkpoint whole).
+fn save_checkpoint(
+    c: &mut Coupling,
+    dir: &Path,
+    k_out: u64,
+    out: &Outputs,
+) -> Result<(), CouplingError> {
+    let tmp = dir.join("checkpoint.tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp)?;
+    for role in [Role::Fluid, Role::Structure] {
+        let err = participant_err(role, "save_state", c);
+        if let Some(p) = c.participant(role) {
+            let bytes = p.save_state().map_err(err)?;
+            std::fs::write(tmp.join(format!("{}.state", role.as_str())), bytes)?;
+        }
+    }
+    let meta = RestartMeta {
+        version: RESTART_VERSION,
+        coupler: c.state(),
+        k_out,
+        fluid_pvd: out
+            .fluid_vtk
+            .as_ref()
+            .map(|s| s.entries().to_vec())
+            .unwrap_or_default(),
+        structure_pvd: out
+            .structure_vtk
+            .as_ref()
+            .map(|s| s.entries().to_vec())
+            .unwrap_or_default(),
+    };
+    let bytes = rmp_serde::to_vec_named(&meta).map_err(std::io::Error::other)?;
+    std::fs::write(tmp.join("coupler.state"), bytes)?;
+    let fin = dir.join("checkpoint");
+    let old = dir.join("checkpoint.old");
+    let _ = std::fs::remove_dir_all(&old);
+    if fin.exists() {
+        std::fs::rename(&fin, &old)?;
+    }
+    std::fs::rename(&tmp, &fin)?;
+    let _ = std::fs::remove_dir_all(&old);
+    tracing::info!(t = c.time(), window = c.windows(), "checkpoint written");
+    Ok(())
+}
+
+fn load_checkpoint(c: &mut Coupling, dir: &Path) -> Result<RestartMeta, CouplingError> {
+    let ck = dir.join("checkpoint");
+    let ck = if ck.exists() {
+        ck
+    } else {
+        dir.join("checkpoint.old")
+    };
+    let bytes = std::fs::read(ck.join("coupler.state")).map_err(|e| {
+        std::io::Error::new(
+            e.kind(),
+            format!("no restart checkpoint in {}: {e}", ck.display()),
+        )
+    })?;
+    let meta: RestartMeta = rmp_serde::from_slice(&bytes).map_err(|e| {
+        std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{}: {e}", ck.display()),
+        )
+    })?;
+    if meta.version != RESTART_VERSION {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!(
+                "restart file version {} (this coupler reads {RESTART_VERSION})",
+                meta.version
+            ),
+        )
+        .into());
+    }
+    for role in [Role::Fluid, Role::Structure] {
+        let err = participant_err(role, "load_state", c);
+        if let Some(p) = c.participant(role) {
+            let bytes = std::fs::read(ck.join(format!("{}.state", role.as_str())))?;
+            p.load_state(&bytes).map_err(err)?;
+        }
+    }
+    c.set_state(meta.coupler.clone())?;
+    Ok(meta)
 }

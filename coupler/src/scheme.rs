@@ -22,6 +22,7 @@ use proto::{
     field, Advance, AdvanceReply, Configure, ConfigureReply, Field, InterfaceMesh, Participant,
     ParticipantError, Role, PROTOCOL_VERSION,
 };
+use serde::{Deserialize, Serialize};
 
 /// Errors of a coupled run. Each names the participant or the window.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +61,26 @@ pub enum CouplingError {
     Empty,
     #[error("writing output: {0}")]
     Output(#[from] std::io::Error),
+}
+
+/// The coupler's own state between windows (restart files).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct CouplerState {
+    pub t: f64,
+    pub structure_t: f64,
+    pub window: u64,
+    pub d: Vec<f64>,
+    pub v: Vec<f64>,
+    pub quiescent: bool,
+    pub forces: Vec<f64>,
+    pub accel: Accelerator,
+    pub fluid_probes: Vec<f64>,
+    pub fluid_dt_next: f64,
+    pub structure_probes: Vec<f64>,
+    pub skipped_windows: u64,
+    pub total_iterations: u64,
+    pub max_iterations_seen: u32,
+    pub unconverged_windows: u64,
 }
 
 /// What happened in one window (a row of `coupling.csv`).
@@ -702,6 +723,75 @@ impl Coupling {
             }
             x = self.accel.next(&x, &xt);
         }
+    }
+
+    /// The coupler's state (for a restart file).
+    pub fn state(&self) -> CouplerState {
+        CouplerState {
+            t: self.t,
+            structure_t: self.structure_t,
+            window: self.window,
+            d: self.d.clone(),
+            v: self.v.clone(),
+            quiescent: self.quiescent,
+            forces: self.forces.clone(),
+            accel: self.accel.clone(),
+            fluid_probes: self
+                .fluid
+                .as_ref()
+                .map(|s| s.probes.clone())
+                .unwrap_or_default(),
+            fluid_dt_next: self.fluid.as_ref().map_or(f64::INFINITY, |s| s.dt_next),
+            structure_probes: self
+                .structure
+                .as_ref()
+                .map(|s| s.probes.clone())
+                .unwrap_or_default(),
+            skipped_windows: self.skipped_windows,
+            total_iterations: self.total_iterations,
+            max_iterations_seen: self.max_iterations_seen,
+            unconverged_windows: self.unconverged_windows,
+        }
+    }
+
+    /// Restore a state from [`Coupling::state`] (the participants restore
+    /// theirs with `load_state`).
+    pub fn set_state(&mut self, s: CouplerState) -> Result<(), CouplingError> {
+        if s.d.len() != self.d.len() || s.v.len() != self.v.len() {
+            return Err(CouplingError::Reply {
+                role: "coupler",
+                window: s.window,
+                message: format!(
+                    "restart file has {} interface values, this run {}",
+                    s.d.len(),
+                    self.d.len()
+                ),
+            });
+        }
+        self.t = s.t;
+        self.structure_t = s.structure_t;
+        self.window = s.window;
+        self.d = s.d;
+        self.v = s.v;
+        self.quiescent = s.quiescent;
+        self.forces = s.forces;
+        self.accel = s.accel;
+        if let Some(f) = self.fluid.as_mut() {
+            if f.probes.len() == s.fluid_probes.len() {
+                f.probes = s.fluid_probes;
+            }
+            f.dt_next = s.fluid_dt_next;
+        }
+        if let Some(st) = self.structure.as_mut() {
+            if st.probes.len() == s.structure_probes.len() {
+                st.probes = s.structure_probes;
+            }
+        }
+        self.skipped_windows = s.skipped_windows;
+        self.total_iterations = s.total_iterations;
+        self.max_iterations_seen = s.max_iterations_seen;
+        self.unconverged_windows = s.unconverged_windows;
+        Ok(())
     }
 
     /// Tell every participant the run is over; returns their summary entries.

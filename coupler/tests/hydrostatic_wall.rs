@@ -69,6 +69,8 @@ fn run_scheme(scheme: SchemeKind) -> Vec<f64> {
         output_interval: 0.01,
         vtk: false,
         out: None,
+        checkpoint_interval: 0,
+        resume: false,
     };
     let r = run(&mut c, &opts, &mut Quiet).unwrap();
     assert_eq!(r.summary["status"], "ok");

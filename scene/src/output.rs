@@ -84,6 +84,30 @@ impl ProbeWriter {
         })
     }
 
+    /// Reopen `dir/probes.csv` of an interrupted run: keep the header and the
+    /// rows up to time `t_keep` (inclusive, to 1e-9 relative), drop the rest,
+    /// and rebuild the statistics from the rows kept. Appends after them.
+    pub fn resume(dir: &Path, names: Vec<String>, t_keep: f64) -> std::io::Result<Self> {
+        let path = dir.join("probes.csv");
+        let text = std::fs::read_to_string(&path)?;
+        let mut w = Self::create(dir, names)?;
+        let eps = 1e-9 * t_keep.abs().max(1.0);
+        for line in text.lines().skip(1) {
+            let vals: Vec<f64> = line
+                .split(',')
+                .map(|v| v.trim().parse::<f64>().unwrap_or(f64::NAN))
+                .collect();
+            let Some((&t, rest)) = vals.split_first() else {
+                continue;
+            };
+            if !(t <= t_keep + eps) {
+                break;
+            }
+            w.push(t, rest)?;
+        }
+        Ok(w)
+    }
+
     /// Statistics only, no file (for in-memory runs and tests).
     pub fn in_memory(names: Vec<String>) -> Self {
         let stats = vec![ProbeStats::default(); names.len()];

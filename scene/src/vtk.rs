@@ -134,6 +134,21 @@ impl PvdSeries {
         }
     }
 
+    /// A series that continues an interrupted one: `entries` are its
+    /// `(time, file)` pairs so far (from [`PvdSeries::entries`]).
+    pub fn resume(dir: &Path, stem: &str, entries: Vec<(f64, String)>) -> Self {
+        Self {
+            dir: dir.to_path_buf(),
+            stem: stem.to_string(),
+            entries,
+        }
+    }
+
+    /// The `(time, file)` pairs written so far.
+    pub fn entries(&self) -> &[(f64, String)] {
+        &self.entries
+    }
+
     /// Path for the next snapshot file.
     pub fn next_path(&self) -> PathBuf {
         self.dir

@@ -281,3 +281,101 @@ fn default_scene_runs() {
     assert_eq!(s["name"], "default-elastic-small");
     assert!(out.join("fluid.pvd").exists() && out.join("structure.pvd").exists());
 }
+
+/// Start coupler + both nodes by hand (attach mode) on a fresh run id.
+fn start_attached(out: &Path, coupler_args: &[&str], tag: &str) -> (Child, Vec<Child>) {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let run = format!("{tag}-{}-{port}", std::process::id());
+    let mut cmd = Command::new(bin("coupler"));
+    cmd.arg("run")
+        .args(coupler_args)
+        .args(["--attach", "--listen", &ep, "--run-id", &run]);
+    let c = spawn(&mut cmd, &out.join(format!("coupler-{tag}.log")));
+    let f = spawn(
+        Command::new(bin("fluid-node")).args(["serve", "--run-id", &run, "--connect", &ep]),
+        &out.join(format!("fluid-{tag}.log")),
+    );
+    let s = spawn(
+        Command::new(bin("structure-node")).args(["serve", "--run-id", &run, "--connect", &ep]),
+        &out.join(format!("structure-{tag}.log")),
+    );
+    (c, vec![f, s])
+}
+
+/// Restart: kill each process in turn after a checkpoint was written,
+/// `coupler run --resume OUT`, and the result equals the uninterrupted run
+/// bit for bit (probes.csv and coupling.csv).
+#[test]
+fn resume_after_killing_each_process_repeats_the_run_bit_for_bit() {
+    let sets = [
+        "--set",
+        "run.end_time=0.3",
+        "--set",
+        "run.vtk=false",
+        "--set",
+        "coupling.checkpoint_interval=100",
+    ];
+    let reference = scratch("resume-reference");
+    let o = run_with_limit(
+        Command::new(bin("coupler"))
+            .arg("run")
+            .arg(scene(WALL))
+            .arg("--in-process")
+            .arg("--out")
+            .arg(&reference)
+            .args(sets),
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", describe(&o));
+    let want_p = std::fs::read_to_string(reference.join("probes.csv")).unwrap_or_default();
+    let want_c = std::fs::read_to_string(reference.join("coupling.csv")).unwrap_or_default();
+    for victim in 0..3 {
+        let out = scratch(&format!("resume-{victim}"));
+        let out_s = out.display().to_string();
+        let sc = scene(WALL).display().to_string();
+        let mut args = vec![sc.as_str(), "--out", out_s.as_str()];
+        args.extend(sets);
+        let (mut c, mut nodes) = start_attached(&out, &args, "first");
+        // Wait for a checkpoint and some rows past it.
+        let start = Instant::now();
+        loop {
+            let rows = std::fs::read_to_string(out.join("probes.csv"))
+                .map(|t| t.lines().count())
+                .unwrap_or(0);
+            if out.join("checkpoint").exists() && rows > 14 {
+                break;
+            }
+            if start.elapsed() > Duration::from_secs(120) || matches!(c.try_wait(), Ok(Some(_))) {
+                panic!("run {victim} did not reach a checkpoint");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        match victim {
+            0 => {
+                let _ = c.kill();
+            }
+            k => {
+                let _ = nodes[k - 1].kill();
+            }
+        }
+        let _ = c.wait();
+        for n in &mut nodes {
+            let _ = n.kill();
+            let _ = n.wait();
+        }
+        let (c2, nodes2) = start_attached(&out, &["--resume", out_s.as_str()], "resume");
+        let _k = Kill(nodes2);
+        assert!(wait(c2, Duration::from_secs(120)), "resume {victim} failed");
+        let got_p = std::fs::read_to_string(out.join("probes.csv")).unwrap_or_default();
+        let got_c = std::fs::read_to_string(out.join("coupling.csv")).unwrap_or_default();
+        assert_eq!(
+            got_p, want_p,
+            "probes differ after killing process {victim}"
+        );
+        assert_eq!(
+            got_c, want_c,
+            "coupling.csv differs after killing process {victim}"
+        );
+    }
+}
