@@ -7,7 +7,9 @@ use scene::SceneDoc;
 use std::hint::black_box;
 use structure_node::config::parse_scene;
 use structure_node::model::Model;
-use structure_node::newmark::{analyze, factorize, Newmark, NewmarkParams, State};
+use structure_node::newmark::{
+    analyze, analyze_with, factorize, Newmark, NewmarkParams, Ordering, State,
+};
 
 const SCENE: &str = r#"
 [run]
@@ -50,7 +52,13 @@ fn bench(c: &mut Criterion) {
     });
     let symbolic = analyze(&m).expect("symbolic");
     let mut chol = factorize(&symbolic, &m, &m.k).expect("llt");
-    eprintln!("nnz(L) = {}", chol.factor_len());
+    let nd = analyze_with(&m, Ordering::NestedDissection).expect("nd");
+    let nd = factorize(&nd, &m, &m.k).expect("llt");
+    eprintln!(
+        "nnz(L): AMD {}, nested dissection {}",
+        chol.factor_len(),
+        nd.factor_len()
+    );
     let mut x = f.clone();
     g.bench_function("cholesky_solve", |b| {
         b.iter(|| chol.solve(black_box(&mut x)))

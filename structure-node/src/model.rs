@@ -677,6 +677,66 @@ impl Model {
         }
     }
 
+    /// Nested-dissection ordering of the free DOFs of a plate (recursive
+    /// bisection of the node grid by one line of nodes; the DOFs of a node
+    /// stay together). Returns (forward, inverse): `forward[new] = old`.
+    /// None for a beam (its banded matrix needs no reordering).
+    pub fn nested_dissection(&self) -> Option<(Vec<usize>, Vec<usize>)> {
+        if self.kind != StructureKind::Plate {
+            return None;
+        }
+        fn nd(i0: usize, i1: usize, j0: usize, j1: usize, stride: usize, out: &mut Vec<usize>) {
+            let (w, h) = (i1.saturating_sub(i0), j1.saturating_sub(j0));
+            if w == 0 || h == 0 {
+                return;
+            }
+            if w * h <= 16 {
+                for j in j0..j1 {
+                    for i in i0..i1 {
+                        out.push(i + j * stride);
+                    }
+                }
+                return;
+            }
+            if w >= h {
+                let mid = i0 + w / 2;
+                nd(i0, mid, j0, j1, stride, out);
+                nd(mid + 1, i1, j0, j1, stride, out);
+                for j in j0..j1 {
+                    out.push(mid + j * stride);
+                }
+            } else {
+                let mid = j0 + h / 2;
+                nd(i0, i1, j0, mid, stride, out);
+                nd(i0, i1, mid + 1, j1, stride, out);
+                for i in i0..i1 {
+                    out.push(i + mid * stride);
+                }
+            }
+        }
+        let stride = self.nu + 1;
+        let mut order = Vec::with_capacity(self.n_nodes());
+        nd(0, self.nu + 1, 0, self.nv + 1, stride, &mut order);
+        let dpn = self.dofs_per_node;
+        let mut fwd = Vec::with_capacity(self.nfree);
+        for n in order {
+            for d in 0..dpn {
+                let g = self.free[dpn * n + d];
+                if g != usize::MAX {
+                    fwd.push(g);
+                }
+            }
+        }
+        if fwd.len() != self.nfree {
+            return None;
+        }
+        let mut inv = vec![0; self.nfree];
+        for (new, &old) in fwd.iter().enumerate() {
+            inv[old] = new;
+        }
+        Some((fwd, inv))
+    }
+
     /// Element quads (plate) as node indices; empty for a beam.
     pub fn quads(&self) -> Vec<[usize; 4]> {
         match self.kind {

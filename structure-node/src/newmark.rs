@@ -10,6 +10,7 @@
 use crate::model::{sym_matvec, Model};
 use crate::StructureError;
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
@@ -82,13 +83,40 @@ fn coef(p: &NewmarkParams, dt: f64) -> Coef {
     }
 }
 
-/// Symbolic analysis (AMD ordering, elimination tree, supernodes) of the
+/// Fill-reducing ordering for the Cholesky factor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ordering {
+    /// Approximate minimum degree (faer's default).
+    Amd,
+    /// Nested dissection of the plate's node grid (plates; AMD otherwise).
+    NestedDissection,
+}
+
+/// Symbolic analysis (ordering, elimination tree, supernodes) of the
 /// model's sparsity pattern; shared by every factorization on that pattern.
+/// AMD: on the 60×60 clamped BFS plate it gives 1.65 M factor entries
+/// against 1.73 M for the simple node-grid nested dissection.
 pub fn analyze(model: &Model) -> Result<Arc<SymbolicCholesky<usize>>, StructureError> {
+    analyze_with(model, Ordering::Amd)
+}
+
+/// [`analyze`] with a chosen ordering.
+pub fn analyze_with(
+    model: &Model,
+    ordering: Ordering,
+) -> Result<Arc<SymbolicCholesky<usize>>, StructureError> {
+    let nd = match ordering {
+        Ordering::NestedDissection => model.nested_dissection(),
+        Ordering::Amd => None,
+    };
+    let ord = match &nd {
+        Some((fwd, inv)) => SymmetricOrdering::Custom(PermRef::new_checked(fwd, inv, model.nfree)),
+        None => SymmetricOrdering::Amd,
+    };
     factorize_symbolic_cholesky(
         model.pattern.as_ref(),
         Side::Lower,
-        SymmetricOrdering::Amd,
+        ord,
         CholeskySymbolicParams::default(),
     )
     .map(Arc::new)
