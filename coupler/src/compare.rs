@@ -81,10 +81,26 @@ pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
     }
     f.max_deflection = extreme_abs(&csv, &names(ProbeKind::Displacement));
     f.max_von_mises = extreme_abs(&csv, &names(ProbeKind::VonMises));
-    f.wall_time_s = std::fs::read_to_string(dir.join("summary.json"))
+    let summary = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v["wall_time_s"].as_f64());
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    f.wall_time_s = summary.as_ref().and_then(|v| v["wall_time_s"].as_f64());
+    // The whole wall's largest nodal von Mises stress (from the coupler's
+    // structure snapshots) takes precedence over the point probes.
+    if let Some(m) = summary.as_ref().map(|v| &v["max_von_mises"]) {
+        if let (Some(v), Some(t), Some(p)) = (
+            m["value"].as_f64(),
+            m["t"].as_f64(),
+            m["position"].as_array(),
+        ) {
+            let at: Vec<String> = p
+                .iter()
+                .filter_map(|x| x.as_f64())
+                .map(|x| format!("{x:.3}"))
+                .collect();
+            f.max_von_mises = Some((format!("({})", at.join(", ")), t, v));
+        }
+    }
     Ok(f)
 }
 

@@ -69,6 +69,8 @@ struct Outputs {
     fluid_vtk: Option<PvdSeries>,
     structure_vtk: Option<PvdSeries>,
     dir: Option<PathBuf>,
+    /// Largest nodal von Mises stress seen in the structure snapshots: (Pa, t, node position).
+    max_vm: Option<(f64, f64, [f64; 3])>,
 }
 
 impl Outputs {
@@ -88,6 +90,7 @@ impl Outputs {
                     fluid_vtk: opts.vtk.then(|| PvdSeries::new(dir, "fluid")),
                     structure_vtk: opts.vtk.then(|| PvdSeries::new(dir, "structure")),
                     dir: Some(dir.clone()),
+                    max_vm: None,
                 })
             }
             None => Ok(Self {
@@ -96,6 +99,7 @@ impl Outputs {
                 fluid_vtk: None,
                 structure_vtk: None,
                 dir: None,
+                max_vm: None,
             }),
         }
     }
@@ -134,6 +138,7 @@ impl Outputs {
             structure_vtk: vtk
                 .then(|| PvdSeries::resume(dir, "structure", meta.structure_pvd.clone())),
             dir: Some(dir.to_path_buf()),
+            max_vm: None,
         })
     }
 
@@ -156,27 +161,60 @@ impl Outputs {
     }
 
     fn snapshot(&mut self, c: &mut Coupling, t: f64) -> Result<(), CouplingError> {
-        for (role, series) in [
-            (Role::Fluid, self.fluid_vtk.as_mut()),
-            (Role::Structure, self.structure_vtk.as_mut()),
-        ] {
-            let (Some(series), Some(p)) = (series, c.participant(role)) else {
+        for role in [Role::Fluid, Role::Structure] {
+            let has_series = match role {
+                Role::Fluid => self.fluid_vtk.is_some(),
+                Role::Structure => self.structure_vtk.is_some(),
+            };
+            // The structure's snapshot is small: always taken, for the
+            // largest von Mises stress over the run.
+            if !has_series && role == Role::Fluid {
+                continue;
+            }
+            let (window, time) = (c.windows(), t);
+            let Some(p) = c.participant(role) else {
                 continue;
             };
             let snap = p.snapshot().map_err(|source| CouplingError::Participant {
                 role: role.as_str(),
                 verb: "snapshot",
-                window: 0,
-                t,
+                window,
+                t: time,
                 source,
             })?;
             if snap.points.is_empty() {
                 continue;
             }
-            write_snapshot(&series.next_path(), &snap)?;
-            series.push(t)?;
+            if role == Role::Structure {
+                self.track_von_mises(&snap, t);
+            }
+            let series = match role {
+                Role::Fluid => self.fluid_vtk.as_mut(),
+                Role::Structure => self.structure_vtk.as_mut(),
+            };
+            if let Some(series) = series {
+                write_snapshot(&series.next_path(), &snap)?;
+                series.push(t)?;
+            }
         }
         Ok(())
+    }
+
+    fn track_von_mises(&mut self, snap: &proto::Snapshot, t: f64) {
+        let Some(f) = snap
+            .scalars
+            .iter()
+            .find(|f| f.name == "von_mises" && f.components == 1)
+        else {
+            return;
+        };
+        for (i, &v) in f.values.iter().enumerate() {
+            if v.is_finite() && self.max_vm.as_ref().is_none_or(|m| v > m.0) {
+                if let Some(p) = snap.points.get(i) {
+                    self.max_vm = Some((v, t, *p));
+                }
+            }
+        }
     }
 }
 
@@ -249,6 +287,9 @@ pub fn run(
         "coupled": c.is_coupled(),
         "probes": out.probes.stats_json(),
     });
+    if let Some((v, t, p)) = out.max_vm {
+        summary["max_von_mises"] = serde_json::json!({ "value": v, "t": t, "position": p });
+    }
     if let Err(e) = &result {
         summary["error"] = serde_json::Value::String(e.to_string());
     }
