@@ -13,6 +13,7 @@
 //! - [`plots`], [`compare`]: PNG plots and the paper's rigid/elastic comparison.
 
 pub mod acceleration;
+pub mod bench;
 pub mod compare;
 pub mod config;
 pub mod kfbi;

@@ -34,6 +34,22 @@ struct Cli {
 enum Cmd {
     /// Run a scene (the embedded small 3D elastic dam break if none is given).
     Run(RunArgs),
+    /// Benchmarks: `coupling` runs the scene (default: the embedded one) with
+    /// every scheme and acceleration and tabulates iterations, wall time and
+    /// the peak-deflection difference from a tight-tolerance reference.
+    Bench {
+        /// Study: `coupling`.
+        study: String,
+        /// Scene (default: the embedded small elastic dam break).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "bench")]
+        out: PathBuf,
+        /// Extra overrides for every case.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
+    },
     /// Compare two runs (e.g. rigid against elastic) and write `compare.md`.
     Compare {
         a: PathBuf,
@@ -117,6 +133,20 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.cmd {
         Cmd::Run(args) => run_cmd(args),
+        Cmd::Bench {
+            study,
+            scene,
+            out,
+            sets,
+        } => match study.as_str() {
+            "coupling" => coupler::bench::coupling(scene.as_deref(), &out, &sets)
+                .map(|md| {
+                    print!("{md}");
+                    ExitCode::SUCCESS
+                })
+                .map_err(anyhow::Error::from),
+            other => Err(anyhow::anyhow!("unknown study `{other}` (known: coupling)")),
+        },
         Cmd::Compare { a, b, out } => coupler::compare::compare_cmd(&a, &b, out.as_deref())
             .map(|_| ExitCode::SUCCESS)
             .map_err(anyhow::Error::from),
