@@ -12,7 +12,8 @@ use scene::SceneDoc;
 use std::path::Path;
 
 fn scene() -> fluid_node::Fluid {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenes/dam-break-3d-rigid.toml");
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/scenes/dam-break-3d-rigid.toml");
     let doc = SceneDoc::load(&path, &[]).expect("scene");
     build(&doc).expect("build").1
 }
@@ -78,7 +79,8 @@ fn lattice_matrix(m: usize) -> Matrix {
                             let inside = |v: i64| v >= 0 && v < m as i64;
                             // Dirichlet outside the cube except below (bottom z = 0 is a wall row).
                             if inside(a) && inside(b2) && inside(c2) {
-                                ch.col.push(idx(a as usize, b2 as usize, c2 as usize) as u32);
+                                ch.col
+                                    .push(idx(a as usize, b2 as usize, c2 as usize) as u32);
                                 ch.val.push(-wv);
                             }
                         }

@@ -102,7 +102,11 @@ fn main() -> Result<()> {
                 connect,
                 exit_with_parent,
             };
-            let end = proto::node::serve_node(Box::new(fluid_node::participant::FluidParticipant::new()), proto::Role::Fluid, &opts)?;
+            let end = proto::node::serve_node(
+                Box::new(fluid_node::participant::FluidParticipant::new()),
+                proto::Role::Fluid,
+                &opts,
+            )?;
             tracing::info!(?end, "fluid node done");
             Ok(())
         }

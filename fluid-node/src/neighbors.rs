@@ -1,4 +1,4 @@
-//! Cell-linked neighbour search. Cells of side `h` (the largest effective
+//! Cell-linked neighbour search. Cells of side `h` (the solver uses half the largest effective
 //! radius) on a fixed box; particles outside the box are clamped into the
 //! border cells (still correct, since every candidate is tested by distance).
 //! Neighbour lists are kept per fixed-size chunk of particles, built in
@@ -129,6 +129,8 @@ impl Neighbors {
         self.chunks.resize_with(nchunks, ChunkList::default);
         let r2 = radius * radius;
         let d = grid.dims;
+        // Cells scanned on each side: enough to cover `radius`.
+        let m = ((radius * grid.inv_h) - 1e-9).ceil().max(1.0) as usize;
         self.chunks.par_iter_mut().enumerate().for_each(|(ci, ch)| {
             let i0 = ci * CHUNK;
             let i1 = (i0 + CHUNK).min(n);
@@ -139,11 +141,11 @@ impl Neighbors {
                 if want(i) {
                     let pi = pos[i];
                     let c = grid.coords(&pi);
-                    let x0 = c[0].saturating_sub(1);
-                    let x1 = (c[0] + 1).min(d[0] - 1);
-                    let (y0, y1) = (c[1].saturating_sub(1), (c[1] + 1).min(d[1] - 1));
+                    let x0 = c[0].saturating_sub(m);
+                    let x1 = (c[0] + m).min(d[0] - 1);
+                    let (y0, y1) = (c[1].saturating_sub(m), (c[1] + m).min(d[1] - 1));
                     let (z0, z1) = if dim == 3 {
-                        (c[2].saturating_sub(1), (c[2] + 1).min(d[2] - 1))
+                        (c[2].saturating_sub(m), (c[2] + m).min(d[2] - 1))
                     } else {
                         (0, 0)
                     };
@@ -188,10 +190,16 @@ mod tests {
             .map(|_| [rnd() * 2.0, rnd() * 1.5, rnd() * 1.0 - 0.2])
             .collect();
         let h = 0.21;
-        let mut g = CellGrid::new([0.0, 0.0, 0.0], [2.0, 1.5, 0.7], h, 3);
-        g.bin(&pos);
-        let mut nb = Neighbors::default();
-        nb.build(&g, &pos, h, 3, |i| i % 3 != 0);
+        for cell in [h, 0.5 * h, 0.4 * h] {
+            let mut g = CellGrid::new([0.0, 0.0, 0.0], [2.0, 1.5, 0.7], cell, 3);
+            g.bin(&pos);
+            let mut nb = Neighbors::default();
+            nb.build(&g, &pos, h, 3, |i| i % 3 != 0);
+            check(&nb, &pos, h);
+        }
+    }
+
+    fn check(nb: &Neighbors, pos: &[[f64; 3]], h: f64) {
         for i in 0..pos.len() {
             let mut got: Vec<u32> = nb.of(i).to_vec();
             got.sort();

@@ -461,8 +461,8 @@ impl Fluid {
         let df = dim as f64;
         {
             let sc = &mut self.scratch;
-            if sc.grid.lo != glo || sc.grid.dims == [0; 3] || sc.grid.inv_h != 1.0 / h {
-                sc.grid = CellGrid::new(glo, ghi, h, dim);
+            if sc.grid.lo != glo || sc.grid.dims == [0; 3] || sc.grid.inv_h != 2.0 / h {
+                sc.grid = CellGrid::new(glo, ghi, 0.5 * h, dim);
             }
             sc.grid.bin(&self.state.pos);
             let kind = &self.state.kind;
@@ -574,10 +574,10 @@ impl Fluid {
                 }
                 let fmag = dot3(&f, &f).sqrt() * df / n0;
                 // Fluid: number density or asymmetry (Zhang & Wan). Wall:
-                // a PPE row whenever fluid is within reach, so that thin
-                // films are still pushed off the wall.
+                // number density only (the asymmetry of a wall particle
+                // says nothing about the water) and only with fluid in reach.
                 let is_surf = if is_wall {
-                    !wet
+                    !wet || nd < p.beta * n0
                 } else {
                     nd < p.beta * n0 || (use_f && fmag > f_lim)
                 };

@@ -28,7 +28,8 @@ fn main() -> Result<()> {
             other => bail!("unknown argument `{other}`"),
         }
     }
-    let scene = scene.context("usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]")?;
+    let scene = scene
+        .context("usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]")?;
     let doc = SceneDoc::load(&scene, &sets)?;
     let (_, mut fluid) = build(&doc)?;
     let n = fluid.len();
