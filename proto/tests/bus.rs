@@ -565,6 +565,10 @@ fn the_deploy_configs_parse() {
         "peer-local-node.json5",
         "router.json5",
         "client.json5",
+        "router-tls.json5",
+        "client-tls-coupler.json5",
+        "client-tls-fluid.json5",
+        "client-tls-structure.json5",
     ] {
         BusConfig::new("r")
             .with_zenoh_config(deploy(name))

@@ -1,0 +1,523 @@
+//! The secured multi-machine layout on loopback: a router session opened
+//! from `deploy/zenoh/router-tls.json5` (TLS only, mutual authentication,
+//! access control by certificate common name) and clients opened from
+//! `deploy/zenoh/client-tls-{coupler,fluid,structure}.json5`, with
+//! certificates made at run time by `deploy/zenoh/make-certs.sh` (needs the
+//! `openssl` command line tool). Nothing secret is committed: the
+//! certificates live in a temporary directory removed at the end.
+//!
+//! Shown: the run's participants (certificates of the run's CA with the
+//! common names of the ACL) join and a full call goes through the router;
+//! a client without a certificate, with a certificate of another CA (same
+//! common name), or over plain TCP cannot join; a client with a valid
+//! certificate but another common name, or a participant acting outside
+//! its role, joins but can neither serve a role nor reach a participant
+//! (the served participants never see its queries).
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use proto::bus::{Bus, BusConfig, BusError, BusMode, ServeEnd, Timeouts};
+use proto::codec;
+use proto::keys::{verb_key, Verb};
+use proto::{
+    field, Advance, AdvanceReply, Configure, ConfigureReply, FinalizeReply, Hello, HelloReply,
+    InterfaceMesh, Participant, ParticipantError, Role, Snapshot, PROTOCOL_VERSION,
+};
+use zenoh::qos::CongestionControl;
+use zenoh::Wait;
+
+/// The run id `router-tls.json5` is written for.
+const RUN: &str = "demo";
+
+/// A participant of `role` that counts the calls it receives; `advance`
+/// returns `dt * force` as the displacement of its single point.
+struct Counting {
+    role: Role,
+    name: String,
+    calls: Arc<AtomicUsize>,
+}
+
+impl Counting {
+    fn new(role: Role, name: &str) -> (Self, Arc<AtomicUsize>) {
+        let calls = Arc::new(AtomicUsize::new(0));
+        (
+            Counting {
+                role,
+                name: name.to_string(),
+                calls: calls.clone(),
+            },
+            calls,
+        )
+    }
+
+    fn count(&self) {
+        self.calls.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
+impl Participant for Counting {
+    fn hello(&mut self) -> HelloReply {
+        self.count();
+        HelloReply {
+            version: PROTOCOL_VERSION,
+            role: self.role,
+            name: self.name.clone(),
+            capabilities: Vec::new(),
+        }
+    }
+
+    fn configure(&mut self, _req: &Configure) -> Result<ConfigureReply, ParticipantError> {
+        self.count();
+        Ok(ConfigureReply {
+            version: PROTOCOL_VERSION,
+            mesh: InterfaceMesh {
+                points: vec![[0.0; 3]],
+                normals: vec![[0.0, 0.0, 1.0]],
+                areas: vec![1.0],
+            },
+            probes: Vec::new(),
+            dt_max: f64::INFINITY,
+        })
+    }
+
+    fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.count();
+        Ok(())
+    }
+
+    fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.count();
+        Ok(())
+    }
+
+    fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        self.count();
+        let f = field(&req.fields, "force")
+            .ok_or_else(|| ParticipantError::config("advance: no `force` field"))?;
+        Ok(AdvanceReply {
+            version: PROTOCOL_VERSION,
+            fields: vec![proto::Field::new(
+                "displacement",
+                3,
+                f.values.iter().map(|v| v * req.dt).collect(),
+            )],
+            dt_next: f64::INFINITY,
+            probes: Vec::new(),
+            substeps: 1,
+            stats: Vec::new(),
+        })
+    }
+
+    fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
+        self.count();
+        Err(ParticipantError::state("no snapshot here"))
+    }
+
+    fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
+        self.count();
+        Ok(Vec::new())
+    }
+
+    fn load_state(&mut self, _bytes: &[u8]) -> Result<(), ParticipantError> {
+        self.count();
+        Ok(())
+    }
+
+    fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        self.count();
+        Ok(FinalizeReply {
+            version: PROTOCOL_VERSION,
+            summary: Vec::new(),
+        })
+    }
+}
+
+/// A temporary directory, removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new() -> TempDir {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0);
+        let p = std::env::temp_dir().join(format!("proto-tls-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&p).expect("temp dir");
+        TempDir(p)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn deploy(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/zenoh")
+        .join(name)
+}
+
+/// Run `deploy/zenoh/make-certs.sh --out dir ...`.
+fn make_certs(dir: &Path, extra: &[&str]) {
+    let out = Command::new("bash")
+        .arg(deploy("make-certs.sh"))
+        .arg("--out")
+        .arg(dir)
+        .args(["--run", RUN, "--router", "127.0.0.1", "--days", "2"])
+        .args(extra)
+        .output()
+        .expect("running bash deploy/zenoh/make-certs.sh");
+    assert!(
+        out.status.success(),
+        "make-certs.sh failed (is openssl installed?): {}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Copy the deploy config `name` into `dir` with the text replacements
+/// `subs` (each must occur), and return the copy's path.
+fn patched(name: &str, dir: &Path, tag: &str, subs: &[(String, String)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(deploy(name)).expect("reading a deploy config");
+    for (from, to) in subs {
+        assert!(text.contains(from.as_str()), "{name} has no {from:?}");
+        text = text.replace(from.as_str(), to);
+    }
+    let path = dir.join(format!("{tag}-{name}"));
+    std::fs::write(&path, text).expect("writing a config");
+    path
+}
+
+/// The replacements that point a deploy config at the certificates in
+/// `certs`, and make a client give up after `connect_ms` instead of
+/// retrying forever (so a refused client fails the open instead of hanging).
+fn cert_subs(certs: &Path, connect_ms: Option<u64>) -> Vec<(String, String)> {
+    let mut subs = vec![(
+        "deploy/zenoh/certs/".to_string(),
+        format!("{}/", certs.display()),
+    )];
+    if let Some(ms) = connect_ms {
+        subs.push(("timeout_ms: -1".into(), format!("timeout_ms: {ms}")));
+        subs.push((
+            "exit_on_failure: false".into(),
+            "exit_on_failure: true".into(),
+        ));
+    }
+    subs
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
+}
+
+/// Open a client session from `config` connecting to `endpoint`.
+fn open_client(config: &Path, endpoint: &str) -> Result<Bus, BusError> {
+    Bus::open(
+        &BusConfig::new(RUN)
+            .with_zenoh_config(config)
+            .connect_to(endpoint),
+    )
+}
+
+/// Serve `p` as `role` on `bus` in a thread until `stop` is set.
+fn serve(
+    bus: &Bus,
+    p: Counting,
+    role: Role,
+    stop: &Arc<AtomicBool>,
+) -> JoinHandle<Result<ServeEnd, BusError>> {
+    let (b, s) = (bus.clone(), stop.clone());
+    std::thread::spawn(move || b.serve(Box::new(p), role, &s))
+}
+
+/// Send one raw query and return how many successful replies came back
+/// within `timeout`.
+fn ok_replies(bus: &Bus, key: &str, payload: Vec<u8>, timeout: Duration) -> usize {
+    let replies = bus
+        .session()
+        .get(key)
+        .payload(payload)
+        .congestion_control(CongestionControl::Block)
+        .timeout(timeout)
+        .wait()
+        .expect("declaring a get");
+    let mut n = 0;
+    while let Ok(reply) = replies.recv() {
+        if reply.result().is_ok() {
+            n += 1;
+        }
+    }
+    n
+}
+
+fn hello_bytes() -> Vec<u8> {
+    codec::encode(&Hello {
+        version: PROTOCOL_VERSION,
+        from: "tls test".into(),
+    })
+    .expect("encode hello")
+}
+
+fn advance_bytes() -> Vec<u8> {
+    codec::encode(&Advance {
+        version: PROTOCOL_VERSION,
+        window: 0,
+        iteration: 0,
+        t: 0.0,
+        dt: 0.5,
+        fields: vec![proto::Field::new("force", 3, vec![9.0; 3])],
+    })
+    .expect("encode advance")
+}
+
+#[test]
+fn only_the_runs_certified_participants_join_and_talk_through_the_tls_router() {
+    let start = Instant::now();
+    let tmp = TempDir::new();
+    let certs = tmp.0.join("certs");
+    let other = tmp.0.join("other-ca");
+    // The run's CA, plus a valid certificate with a common name the ACL
+    // does not know. Another CA issuing the very same common names.
+    make_certs(&certs, &["--client", "intruder.demo"]);
+    make_certs(&other, &[]);
+
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let router_cfg = patched("router-tls.json5", &tmp.0, "run", &cert_subs(&certs, None));
+    let router = Bus::open(
+        &BusConfig::new(RUN)
+            .with_zenoh_config(&router_cfg)
+            .listen_on(endpoint.clone()),
+    )
+    .expect("the router session opens from router-tls.json5");
+
+    // --- Clients that must not join, tried in parallel (each gives up
+    // after 2 s of refused attempts).
+    let refused: Vec<(&str, PathBuf)> = vec![
+        (
+            "no client certificate",
+            patched(
+                "client-tls-fluid.json5",
+                &tmp.0,
+                "nocert",
+                &[
+                    cert_subs(&certs, Some(2000)),
+                    vec![("enable_mtls: true".into(), "enable_mtls: false".into())],
+                ]
+                .concat(),
+            ),
+        ),
+        (
+            "a certificate of another CA (same common name fluid.demo)",
+            patched(
+                "client-tls-fluid.json5",
+                &tmp.0,
+                "otherca",
+                &[
+                    // trusts the run's CA (so the router is accepted) but
+                    // presents the other CA's fluid certificate
+                    vec![(
+                        "deploy/zenoh/certs/ca.crt".to_string(),
+                        format!("{}/ca.crt", certs.display()),
+                    )],
+                    cert_subs(&other, Some(2000)),
+                ]
+                .concat(),
+            ),
+        ),
+    ];
+    let refusals: Vec<_> = refused
+        .into_iter()
+        .map(|(what, cfg)| {
+            let ep = endpoint.clone();
+            std::thread::spawn(move || (what, open_client(&cfg, &ep).map(|b| b.close())))
+        })
+        .collect();
+    let plain_ep = format!("tcp/127.0.0.1:{port}");
+    let plain = std::thread::spawn(move || {
+        Bus::open(
+            &BusConfig::new(RUN)
+                .with_mode(BusMode::Client)
+                .connect_to(plain_ep),
+        )
+        .map(|b| b.close())
+    });
+
+    // --- The run's participants, each with its own certificate.
+    let client_cfg = |role: &str, tag: &str| {
+        patched(
+            &format!("client-tls-{role}.json5"),
+            &tmp.0,
+            tag,
+            &cert_subs(&certs, Some(10_000)),
+        )
+    };
+    let coupler = open_client(&client_cfg("coupler", "run"), &endpoint).expect("the coupler joins");
+    let fluid = open_client(&client_cfg("fluid", "run"), &endpoint).expect("the fluid node joins");
+    let structure =
+        open_client(&client_cfg("structure", "run"), &endpoint).expect("the structure node joins");
+    // A client with a valid certificate of the run's CA but a common name
+    // the ACL does not list: TLS lets it in, the ACL gives it nothing.
+    let intruder_cfg = patched(
+        "client-tls-fluid.json5",
+        &tmp.0,
+        "intruder",
+        &[(
+            "deploy/zenoh/certs/fluid.".to_string(),
+            format!("{}/intruder.demo.", certs.display()),
+        )]
+        .into_iter()
+        .chain(cert_subs(&certs, Some(10_000)))
+        .collect::<Vec<_>>(),
+    );
+    let intruder = open_client(&intruder_cfg, &endpoint)
+        .expect("a valid certificate with an unlisted name still opens a TLS link");
+    // The fluid node's certificate used a second time, to act as structure.
+    let fluid_as_structure = open_client(&client_cfg("fluid", "again"), &endpoint)
+        .expect("a second fluid session joins");
+
+    // --- 1. Nobody but the structure certificate can serve the structure
+    // role: an intruder and the fluid node try; the coupler sees neither.
+    let stop_fakes = Arc::new(AtomicBool::new(false));
+    let (fake1, fake1_calls) = Counting::new(Role::Structure, "intruder");
+    let (fake2, fake2_calls) = Counting::new(Role::Structure, "fluid posing as structure");
+    let fakes = [
+        serve(&intruder, fake1, Role::Structure, &stop_fakes),
+        serve(&fluid_as_structure, fake2, Role::Structure, &stop_fakes),
+    ];
+    let seen = coupler.wait_for(Role::Structure, Duration::from_millis(1500));
+    assert!(
+        matches!(seen, Err(BusError::NotFound { .. })),
+        "a structure token from a non-structure certificate reached the coupler: {seen:?}"
+    );
+    let key = verb_key(RUN, Role::Structure, Verb::Hello);
+    assert_eq!(
+        ok_replies(&coupler, &key, hello_bytes(), Duration::from_millis(800)),
+        0,
+        "a fake structure queryable answered the coupler"
+    );
+    assert_eq!(fake1_calls.load(Ordering::SeqCst), 0);
+    assert_eq!(fake2_calls.load(Ordering::SeqCst), 0);
+    stop_fakes.store(true, Ordering::SeqCst);
+    for f in fakes {
+        assert_eq!(
+            f.join().expect("fake thread").expect("serve"),
+            ServeEnd::Shutdown
+        );
+    }
+    let _ = fluid_as_structure.close();
+
+    // --- 2. The real nodes serve; queries from the intruder, and from the
+    // fluid node on the structure's keys, never reach them.
+    let stop = Arc::new(AtomicBool::new(false));
+    let (fp, fluid_calls) = Counting::new(Role::Fluid, "fluid (certified)");
+    let (sp, structure_calls) = Counting::new(Role::Structure, "structure (certified)");
+    let servers = [
+        serve(&fluid, fp, Role::Fluid, &stop),
+        serve(&structure, sp, Role::Structure, &stop),
+    ];
+    coupler
+        .wait_for(Role::Fluid, Duration::from_secs(5))
+        .expect("the fluid node's token reaches the coupler");
+    coupler
+        .wait_for(Role::Structure, Duration::from_secs(5))
+        .expect("the structure node's token reaches the coupler");
+    let wait = Duration::from_millis(800);
+    let injections = [
+        (&intruder, Role::Fluid, Verb::Hello, hello_bytes()),
+        (&intruder, Role::Structure, Verb::Advance, advance_bytes()),
+        (&fluid, Role::Structure, Verb::Advance, advance_bytes()),
+    ];
+    for (who, role, verb, body) in injections {
+        let key = verb_key(RUN, role, verb);
+        assert_eq!(
+            ok_replies(who, &key, body, wait),
+            0,
+            "{key} answered a query it must not see"
+        );
+    }
+    assert_eq!(
+        fluid_calls.load(Ordering::SeqCst),
+        0,
+        "the fluid node saw an injected query"
+    );
+    assert_eq!(
+        structure_calls.load(Ordering::SeqCst),
+        0,
+        "the structure node saw an injected query"
+    );
+    // The intruder cannot watch the run either.
+    assert!(
+        !intruder.is_alive(Role::Fluid).expect("liveliness query"),
+        "the intruder saw the fluid node's token"
+    );
+
+    // --- 3. The coupler calls both nodes through the router.
+    let timeouts = Timeouts::uniform(Duration::from_secs(5));
+    let mut f = coupler
+        .connect(Role::Fluid, timeouts)
+        .expect("connect fluid");
+    let mut s = coupler
+        .connect(Role::Structure, timeouts)
+        .expect("connect structure");
+    assert_eq!(f.hello().name, "fluid (certified)");
+    assert_eq!(s.hello().name, "structure (certified)");
+    let configure = Configure {
+        version: PROTOCOL_VERSION,
+        scene: String::new(),
+        threads: 1,
+    };
+    s.configure(&configure).expect("configure structure");
+    let reply = s
+        .advance(&Advance {
+            version: PROTOCOL_VERSION,
+            window: 0,
+            iteration: 0,
+            t: 0.0,
+            dt: 0.5,
+            fields: vec![proto::Field::new("force", 3, vec![2.0, -4.0, 6.0])],
+        })
+        .expect("advance structure");
+    assert_eq!(reply.fields[0].values, vec![1.0, -2.0, 3.0]);
+    f.configure(&configure).expect("configure fluid");
+    assert_eq!(structure_calls.load(Ordering::SeqCst), 3); // hello, configure, advance
+    assert_eq!(fluid_calls.load(Ordering::SeqCst), 2); // hello, configure
+    f.finalize().expect("finalize fluid");
+    s.finalize().expect("finalize structure");
+    for srv in servers {
+        assert_eq!(
+            srv.join().expect("server thread").expect("serve"),
+            ServeEnd::Finalized
+        );
+    }
+
+    // --- 4. The clients without a valid certificate were refused.
+    for r in refusals {
+        let (what, result) = r.join().expect("refused-client thread");
+        eprintln!("refused, {what}: {:?}", result.as_ref().err());
+        assert!(
+            result.is_err(),
+            "a client with {what} joined the TLS router"
+        );
+    }
+    assert!(
+        plain.join().expect("plain-tcp thread").is_err(),
+        "a plain TCP client joined the TLS router"
+    );
+
+    for b in [intruder, fluid, structure, coupler, router] {
+        let _ = b.close();
+    }
+    eprintln!("tls test took {:?}", start.elapsed());
+}
