@@ -63,6 +63,11 @@ fn bench(c: &mut Criterion) {
     g.bench_function("cholesky_solve", |b| {
         b.iter(|| chol.solve(black_box(&mut x)))
     });
+    let mut chol2 = factorize(&symbolic, &m, &m.k).expect("llt");
+    chol2.set_solve_parallelism(faer::Par::rayon(0));
+    g.bench_function("cholesky_solve_rayon", |b| {
+        b.iter(|| chol2.solve(black_box(&mut x)))
+    });
     let mut y = vec![0.0; m.nfree];
     g.bench_function("mass_matvec", |b| b.iter(|| m.m_mul(black_box(&f), &mut y)));
     g.sample_size(20);

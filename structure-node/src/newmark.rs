@@ -132,6 +132,7 @@ pub struct SparseChol {
     values: Vec<f64>,
     solve_buf: MemBuffer,
     solve_cols: usize,
+    solve_par: Par,
 }
 
 impl SparseChol {
@@ -145,6 +146,7 @@ impl SparseChol {
             values: vec![0.0; symbolic.len_val()],
             solve_buf: MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
             solve_cols: 1,
+            solve_par: Par::Seq,
             symbolic,
         };
         c.refactor(model, val)?;
@@ -177,6 +179,15 @@ impl SparseChol {
         Ok(())
     }
 
+    /// Parallelism of the triangular solves (default sequential).
+    pub fn set_solve_parallelism(&mut self, par: Par) {
+        self.solve_par = par;
+        self.solve_buf = MemBuffer::new(
+            self.symbolic
+                .solve_in_place_scratch::<f64>(self.solve_cols, par),
+        );
+    }
+
     /// Entries of the factor L.
     pub fn factor_len(&self) -> usize {
         self.values.len()
@@ -186,14 +197,16 @@ impl SparseChol {
     pub fn solve_mat(&mut self, rhs: MatMut<'_, f64>) {
         let k = rhs.ncols();
         if k > self.solve_cols {
-            self.solve_buf =
-                MemBuffer::new(self.symbolic.solve_in_place_scratch::<f64>(k, Par::Seq));
+            self.solve_buf = MemBuffer::new(
+                self.symbolic
+                    .solve_in_place_scratch::<f64>(k, self.solve_par),
+            );
             self.solve_cols = k;
         }
         LltRef::new(&self.symbolic, &self.values).solve_in_place_with_conj(
             Conj::No,
             rhs,
-            Par::Seq,
+            self.solve_par,
             MemStack::new(&mut self.solve_buf),
         );
     }
