@@ -601,32 +601,50 @@ impl Model {
         self.eval_element(e, xi, eta, y)
     }
 
-    /// Per-node von Mises stress (average of the adjacent elements' corner values).
-    pub fn nodal_von_mises(&self, y: &[f64]) -> Vec<f64> {
-        let mut sum = vec![0.0; self.n_nodes()];
+    /// Per-node results: deflection, bending moments and von Mises stress,
+    /// each the average of the adjacent elements' values at that corner.
+    pub fn nodal_results(&self, y: &[f64]) -> Vec<PointResult> {
+        let mut sum = vec![PointResult::default(); self.n_nodes()];
         let mut cnt = vec![0u32; self.n_nodes()];
+        let mut add = |n: usize, r: PointResult| {
+            let s = &mut sum[n];
+            s.w += r.w;
+            for k in 0..3 {
+                s.moments[k] += r.moments[k];
+            }
+            s.von_mises += r.von_mises;
+            cnt[n] += 1;
+        };
         for (e, nodes) in self.elements.iter().enumerate() {
             match self.kind {
                 StructureKind::Plate => {
                     for (ln, &(i, j)) in CORNERS.iter().enumerate() {
-                        let r = self.eval_element(e, i as f64, j as f64, y);
-                        sum[nodes[ln]] += r.von_mises;
-                        cnt[nodes[ln]] += 1;
+                        add(nodes[ln], self.eval_element(e, i as f64, j as f64, y));
                     }
                 }
                 StructureKind::Beam => {
-                    for ln in 0..2 {
-                        let r = self.eval_element(e, ln as f64, 0.0, y);
-                        sum[nodes[ln]] += r.von_mises;
-                        cnt[nodes[ln]] += 1;
+                    for (ln, &n) in nodes[..2].iter().enumerate() {
+                        add(n, self.eval_element(e, ln as f64, 0.0, y));
                     }
                 }
             }
         }
-        sum.iter()
+        sum.into_iter()
             .zip(&cnt)
-            .map(|(s, &c)| if c > 0 { s / c as f64 } else { 0.0 })
+            .map(|(s, &c)| {
+                let f = if c > 0 { 1.0 / c as f64 } else { 0.0 };
+                PointResult {
+                    w: s.w * f,
+                    moments: [s.moments[0] * f, s.moments[1] * f, s.moments[2] * f],
+                    von_mises: s.von_mises * f,
+                }
+            })
             .collect()
+    }
+
+    /// Per-node von Mises stress (average of the adjacent elements' corner values).
+    pub fn nodal_von_mises(&self, y: &[f64]) -> Vec<f64> {
+        self.nodal_results(y).iter().map(|r| r.von_mises).collect()
     }
 
     /// Nodal normal deflection (the w DOF; 0 where constrained).

@@ -291,3 +291,69 @@ fn paper_3_1_mean_is_static_and_period_is_first_natural_period() {
     let t1 = 2.0 * std::f64::consts::PI / omega1;
     assert!(rel(period, t1) < 0.02, "period {period} vs T1 {t1}");
 }
+
+#[test]
+fn cantilever_uniform_load_within_half_percent() {
+    // Tip deflection q L⁴ / (8 E I) with q = p · width.
+    let m = model_of(&beam_text(10, ""));
+    let ei = 2.0e11 * 1.0 * 0.01_f64.powi(3) / 12.0;
+    let p = 50.0;
+    let y = solve_static(&m, &m.pressure_vector(p)).unwrap();
+    let w = m.eval_at([0.0, 1.0, 0.0], &y).w;
+    let r = p * 1.0 / (8.0 * ei);
+    assert!(rel(w, r) < 0.005, "tip {w} vs qL⁴/8EI {r}");
+    // Root moment q L² / 2 from the nodal (averaged) moments.
+    let root = m.nodal_results(&y)[0];
+    assert!(
+        rel(root.moments[0].abs(), p / 2.0) < 0.005,
+        "{:?}",
+        root.moments
+    );
+}
+
+#[test]
+fn rotated_plate_gives_the_same_deflection() {
+    // The clamped square plate placed with axes u = (1,−1,0)/√2,
+    // v = (1,1,−2)/√6 and an offset origin: the centre deflection under a
+    // centre load equals the axis-aligned one (to rounding), and the coupler
+    // path (3-vector nodal forces projected on the normal) agrees with it.
+    let s2 = 1.0 / 2f64.sqrt();
+    let s6 = 1.0 / 6f64.sqrt();
+    let u = [s2, -s2, 0.0];
+    let v = [s6, s6, -2.0 * s6];
+    let text = plate_text("clamped", 8, "")
+        .replace("origin = [0.0, 0.0, 0.0]", "origin = [1.0, -2.0, 3.0]")
+        .replace(
+            "axis_u = [1.0, 0.0, 0.0]",
+            &format!("axis_u = [{}, {}, {}]", u[0], u[1], u[2]),
+        )
+        .replace(
+            "axis_v = [0.0, 1.0, 0.0]",
+            &format!("axis_v = [{}, {}, {}]", v[0], v[1], v[2]),
+        );
+    let m = model_of(&text);
+    let c = m.frame.point(A / 2.0, A / 2.0);
+    let y = solve_static(&m, &m.point_vector(c, 1.0)).unwrap();
+    let w = m.eval_at(c, &y).w;
+    let m0 = model_of(&plate_text("clamped", 8, ""));
+    let c0 = [A / 2.0, A / 2.0, 0.0];
+    let y0 = solve_static(&m0, &m0.point_vector(c0, 1.0)).unwrap();
+    let w0 = m0.eval_at(c0, &y0).w;
+    assert!(rel(w, w0) < 1e-9, "{w} vs {w0}");
+    // Nodal force at the centre node as a 3-vector (normal part 1 N plus an in-plane part).
+    let n = m.normal();
+    let centre = 4 + 4 * 9;
+    let mut forces = vec![0.0; 3 * m.n_nodes()];
+    for k in 0..3 {
+        forces[3 * centre + k] = n[k] + 5.0 * u[k];
+    }
+    let mut f = vec![0.0; m.nfree];
+    m.add_nodal_forces(&forces, &mut f).unwrap();
+    let y2 = solve_static(&m, &f).unwrap();
+    assert!(rel(m.eval_at(c, &y2).w, w0) < 1e-9);
+    // Displacement vectors point along the normal.
+    let d = m.nodal_vectors(&y2);
+    for k in 0..3 {
+        assert!((d[3 * centre + k] - w0 * n[k]).abs() < 1e-9 * w0.abs());
+    }
+}
