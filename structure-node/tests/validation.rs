@@ -357,3 +357,19 @@ fn rotated_plate_gives_the_same_deflection() {
         assert!((d[3 * centre + k] - w0 * n[k]).abs() < 1e-9 * w0.abs());
     }
 }
+
+#[test]
+fn acm_element_converges_to_timoshenko() {
+    // The optional 12-DOF ACM element: simply supported uniform load,
+    // 0.00406 q a⁴/D within 1 % at 16×16, error falling from 8×8 to 16×16.
+    let r = 0.00406 * A.powi(4) / d_plate();
+    let w = |n: usize| {
+        let text = plate_text("simply_supported", n, "element = \"acm\"");
+        let m = model_of(&text);
+        let y = solve_static(&m, &m.pressure_vector(1.0)).unwrap();
+        m.eval_at([A / 2.0, A / 2.0, 0.0], &y).w
+    };
+    let (w8, w16) = (w(8), w(16));
+    assert!(rel(w16, r) < 0.01, "ACM 16×16: {w16} vs {r}");
+    assert!(rel(w16, r) < rel(w8, r), "{w8} {w16}");
+}
