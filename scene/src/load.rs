@@ -16,11 +16,15 @@ pub enum SceneError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{file}:{line}:{column}: {message}")]
+    /// A syntax or type error. `line` and `column` are 1-based; `key` is
+    /// the dotted key at that place (`run.end_time`, `probe[1].position`,
+    /// `fluid.water[0].max[2]`) when one can be told.
+    #[error("{file}:{line}:{column}: {}{message}", key_prefix(key))]
     Parse {
         file: String,
         line: usize,
         column: usize,
+        key: Option<String>,
         message: String,
     },
     #[error("--set {set}: {message}")]
@@ -31,6 +35,13 @@ pub enum SceneError {
         key: String,
         reason: String,
     },
+}
+
+fn key_prefix(key: &Option<String>) -> String {
+    match key {
+        Some(k) => format!("key `{k}`: "),
+        None => String::new(),
+    }
 }
 
 /// A scene document: its source name and TOML text after overrides.
@@ -54,9 +65,10 @@ impl SceneDoc {
 
     /// Build from text (an embedded scene, a scene sent over the bus).
     pub fn from_text(file: &str, text: &str, sets: &[String]) -> Result<Self, SceneError> {
-        let mut doc: DocumentMut = text
-            .parse()
-            .map_err(|e: toml_edit::TomlError| parse_error(file, text, e.span(), e.message()))?;
+        let mut doc: DocumentMut = text.parse().map_err(|e: toml_edit::TomlError| {
+            let key = e.span().and_then(|r| key_on_line(text, r.start));
+            parse_error(file, text, e.span(), key, e.message())
+        })?;
         for set in sets {
             apply_set(&mut doc, set)?;
         }
@@ -75,8 +87,12 @@ impl SceneDoc {
 
     /// Deserialize the whole document into `T`.
     pub fn parse<T: DeserializeOwned>(&self) -> Result<T, SceneError> {
-        toml::from_str::<T>(&self.text)
-            .map_err(|e| parse_error(&self.file, &self.text, e.span(), e.message()))
+        toml::from_str::<T>(&self.text).map_err(|e| {
+            let key = e.span().and_then(|r| {
+                key_at(&self.text, r.start).or_else(|| key_on_line(&self.text, r.start))
+            });
+            parse_error(&self.file, &self.text, e.span(), key, e.message())
+        })
     }
 
     /// Does the document have a top-level table `name`?
@@ -101,6 +117,7 @@ fn parse_error(
     file: &str,
     text: &str,
     span: Option<std::ops::Range<usize>>,
+    key: Option<String>,
     message: &str,
 ) -> SceneError {
     let (line, column) = match span {
@@ -111,17 +128,164 @@ fn parse_error(
         file: file.to_string(),
         line,
         column,
+        key,
         message: message.trim().replace('\n', " "),
     }
 }
 
-/// 1-based line and column of a byte offset.
+/// 1-based line and column (in characters) of a byte offset; an offset
+/// past the end or inside a character counts as the character's start.
 pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
-    let column = before.rfind('\n').map_or(offset, |p| offset - p - 1) + 1;
+    let line_start = before.rfind('\n').map_or(0, |p| p + 1);
+    let column = before[line_start..].chars().count() + 1;
     (line, column)
+}
+
+/// The dotted key whose key or value contains byte `offset` of a document
+/// that parses (the innermost one), or the table whose header does.
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let doc = toml_edit::Document::parse(text).ok()?;
+    let mut best: Option<(String, usize)> = None;
+    walk_table(doc.as_table(), "", offset, &mut best);
+    best.map(|(k, _)| k)
+}
+
+fn consider(
+    span: Option<std::ops::Range<usize>>,
+    path: &str,
+    offset: usize,
+    best: &mut Option<(String, usize)>,
+) {
+    if let Some(r) = span {
+        let hit = r.start <= offset && (offset < r.end || r.start == r.end);
+        let len = r.end.saturating_sub(r.start);
+        if hit && best.as_ref().is_none_or(|(_, l)| len <= *l) {
+            *best = Some((path.to_string(), len));
+        }
+    }
+}
+
+fn join(prefix: &str, key: &str) -> String {
+    let bare = !key.is_empty()
+        && key
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    let key = if bare {
+        key.to_string()
+    } else {
+        format!("{key:?}")
+    };
+    if prefix.is_empty() {
+        key
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
+fn walk_table(table: &Table, prefix: &str, offset: usize, best: &mut Option<(String, usize)>) {
+    for (k, item) in table.iter() {
+        let path = join(prefix, k);
+        consider(table.key(k).and_then(|k| k.span()), &path, offset, best);
+        walk_item(item, &path, offset, best);
+    }
+}
+
+fn walk_item(item: &Item, path: &str, offset: usize, best: &mut Option<(String, usize)>) {
+    match item {
+        Item::None => {}
+        Item::Value(v) => walk_value(v, path, offset, best),
+        Item::Table(t) => {
+            consider(t.span(), path, offset, best);
+            walk_table(t, path, offset, best);
+        }
+        Item::ArrayOfTables(a) => {
+            for (i, t) in a.iter().enumerate() {
+                let p = format!("{path}[{i}]");
+                consider(t.span(), &p, offset, best);
+                walk_table(t, &p, offset, best);
+            }
+        }
+    }
+}
+
+fn walk_value(v: &Value, path: &str, offset: usize, best: &mut Option<(String, usize)>) {
+    consider(v.span(), path, offset, best);
+    match v {
+        Value::Array(a) => {
+            for (i, e) in a.iter().enumerate() {
+                walk_value(e, &format!("{path}[{i}]"), offset, best);
+            }
+        }
+        Value::InlineTable(t) => {
+            for (k, e) in t.iter() {
+                let p = join(path, k);
+                consider(t.key(k).and_then(|k| k.span()), &p, offset, best);
+                walk_value(e, &p, offset, best);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// For text that does not parse: the key written on the line of byte
+/// `offset` (`key = ...`, or a `[table]` header), prefixed by the table
+/// header above it. A best guess from the text alone.
+fn key_on_line(text: &str, offset: usize) -> Option<String> {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let line_no = text[..offset].matches('\n').count();
+    let mut table = String::new();
+    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for (i, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        let header = if let Some(rest) = line.strip_prefix("[[") {
+            rest.split("]]").next().map(|n| {
+                let n = n.trim().to_string();
+                let c = counts.entry(n.clone()).or_insert(0);
+                *c += 1;
+                format!("{n}[{}]", *c - 1)
+            })
+        } else if let Some(rest) = line.strip_prefix('[') {
+            rest.split(']').next().map(|n| n.trim().to_string())
+        } else {
+            None
+        };
+        if let Some(h) = header {
+            table = h;
+            if i == line_no {
+                return (!table.is_empty()).then_some(table);
+            }
+            continue;
+        }
+        if i == line_no {
+            let (k, _) = line.split_once('=')?;
+            let k = k.trim();
+            let plausible = !k.is_empty()
+                && k.chars().all(|c| {
+                    c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.' | '"' | '\'' | ' ')
+                });
+            if !plausible {
+                return None;
+            }
+            return Some(if table.is_empty() {
+                k.to_string()
+            } else {
+                format!("{table}.{k}")
+            });
+        }
+        if i > line_no {
+            break;
+        }
+    }
+    None
 }
 
 /// Apply one `dotted.path=value` override. Numeric path segments index
