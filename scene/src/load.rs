@@ -5,7 +5,7 @@
 use serde::de::DeserializeOwned;
 use std::fmt;
 use std::path::{Path, PathBuf};
-use toml_edit::{DocumentMut, Item, Table, Value};
+use toml_edit::{DocumentMut, Item, Table, TableLike, Value};
 
 /// Everything that can be wrong with a scene.
 #[derive(Debug, thiserror::Error)]
@@ -314,7 +314,7 @@ pub fn apply_set(doc: &mut DocumentMut, set: &str) -> Result<(), SceneError> {
     let (last, parents) = segments
         .split_last()
         .ok_or_else(|| err("empty key".into()))?;
-    let mut table: &mut Table = doc.as_table_mut();
+    let mut table: &mut dyn TableLike = doc.as_table_mut();
     let mut i = 0;
     while i < parents.len() {
         let seg = parents[i];
@@ -325,7 +325,6 @@ pub fn apply_set(doc: &mut DocumentMut, set: &str) -> Result<(), SceneError> {
             .get_mut(seg)
             .ok_or_else(|| err(format!("cannot create `{seg}`")))?;
         table = match item {
-            Item::Table(t) => t,
             Item::ArrayOfTables(arr) => {
                 let idx_str = parents
                     .get(i + 1)
@@ -341,7 +340,10 @@ pub fn apply_set(doc: &mut DocumentMut, set: &str) -> Result<(), SceneError> {
                     ))
                 })?
             }
-            _ => return Err(err(format!("`{seg}` is not a table"))),
+            // Tables and inline tables (`edges = { u_min = "clamped", ... }`).
+            other => other
+                .as_table_like_mut()
+                .ok_or_else(|| err(format!("`{seg}` is not a table")))?,
         };
         i += 1;
     }
