@@ -31,6 +31,9 @@ pub enum Method {
     },
 }
 
+/// The secant columns `(V, W)` of one converged window.
+type WindowColumns = (Vec<Vec<f64>>, Vec<Vec<f64>>);
+
 /// Acceleration state for a run (serializable: restart files keep it, so
 /// that a resumed run repeats the uninterrupted one bit for bit).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -43,7 +46,7 @@ pub struct Accelerator {
     v_cur: Vec<Vec<f64>>,
     w_cur: Vec<Vec<f64>>,
     /// Past windows' columns, oldest window first.
-    past: Vec<(Vec<Vec<f64>>, Vec<Vec<f64>>)>,
+    past: Vec<WindowColumns>,
     /// Columns dropped by the QR filter in the last update.
     pub filtered: usize,
 }

@@ -194,7 +194,6 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
         let (dn, dt, dv) = f
             .max_deflection
             .clone()
-            .map(|(n, t, v)| (n, t, v))
             .unwrap_or_else(|| (String::new(), f64::NAN, f64::NAN));
         let _ = writeln!(
             csv,

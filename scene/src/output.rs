@@ -100,7 +100,7 @@ impl ProbeWriter {
             let Some((&t, rest)) = vals.split_first() else {
                 continue;
             };
-            if !(t <= t_keep + eps) {
+            if t.is_nan() || t > t_keep + eps {
                 break;
             }
             w.push(t, rest)?;
