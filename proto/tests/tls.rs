@@ -16,7 +16,7 @@
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -520,4 +520,128 @@ fn only_the_runs_certified_participants_join_and_talk_through_the_tls_router() {
         let _ = b.close();
     }
     eprintln!("tls test took {:?}", start.elapsed());
+}
+
+/// The Python structure node (`deploy/external/structure_node.py`, needs
+/// python3 with deploy/requirements.txt) as a TLS client with the structure
+/// certificate: the coupler calls it through the TLS router, and with
+/// `--exit-with-coupler` it sees the coupler's token (allowed to it by the
+/// ACL) and stops by itself when the token drops.
+#[test]
+fn the_python_structure_node_works_through_the_tls_router() {
+    let py = Command::new("python3")
+        .args(["-c", "import zenoh, msgpack, numpy"])
+        .output()
+        .expect("python3 must be installed to run this test");
+    assert!(
+        py.status.success(),
+        "python3 lacks the node's packages: pip install -r deploy/requirements.txt\n{}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let tmp = TempDir::new();
+    let certs = tmp.0.join("certs");
+    make_certs(&certs, &[]);
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let router_cfg = patched("router-tls.json5", &tmp.0, "py", &cert_subs(&certs, None));
+    let router = Bus::open(
+        &BusConfig::new(RUN)
+            .with_zenoh_config(&router_cfg)
+            .listen_on(endpoint.clone()),
+    )
+    .expect("router session");
+    let coupler_cfg = patched(
+        "client-tls-coupler.json5",
+        &tmp.0,
+        "py",
+        &cert_subs(&certs, Some(10_000)),
+    );
+    let coupler = open_client(&coupler_cfg, &endpoint).expect("the coupler joins");
+    let presence = coupler.announce_coupler().expect("coupler token");
+    let node_cfg = patched(
+        "client-tls-structure.json5",
+        &tmp.0,
+        "py",
+        &cert_subs(&certs, Some(10_000)),
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/external/structure_node.py");
+    let mut child = Command::new("python3")
+        .arg(script)
+        .args(["--run", RUN, "--exit-with-coupler", "--connect", &endpoint])
+        .arg("--zenoh-config")
+        .arg(&node_cfg)
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("start structure_node.py");
+    let timeouts = Timeouts {
+        connect: Duration::from_secs(30),
+        ..Timeouts::uniform(Duration::from_secs(20))
+    };
+    let result = (|| -> Result<(), String> {
+        let mut s = coupler
+            .connect(Role::Structure, timeouts)
+            .map_err(|e| format!("connect: {e}"))?;
+        if !s.hello().name.contains("structure_node.py") {
+            return Err(format!("hello from {}", s.hello().name));
+        }
+        // a simply supported beam of 4 elements: 5 interface nodes
+        let scene = "[run]\nname = \"b\"\nend_time = 1.0\noutput_interval = 0.1\n\n[structure]\n\
+                     kind = \"beam\"\norigin = [0.0, 0.0, 0.0]\naxis_u = [1.0, 0.0, 0.0]\nsize = [1.0]\n\
+                     elements = [4]\nthickness = 0.01\ndensity = 7800.0\nyoungs_modulus = 2e11\n\
+                     width = 0.1\ndt = 1e-3\n[structure.edges]\nu_min = \"simply_supported\"\n\
+                     u_max = \"simply_supported\"\n";
+        let cfg = s
+            .configure(&Configure {
+                version: PROTOCOL_VERSION,
+                scene: scene.to_string(),
+                threads: 1,
+            })
+            .map_err(|e| format!("configure: {e}"))?;
+        if cfg.mesh.len() != 5 {
+            return Err(format!("{} interface nodes, expected 5", cfg.mesh.len()));
+        }
+        let mut force = vec![0.0; 15];
+        force[3 * 2 + 1] = 10.0;
+        let r = s
+            .advance(&Advance {
+                version: PROTOCOL_VERSION,
+                window: 0,
+                iteration: 0,
+                t: 0.0,
+                dt: 1e-3,
+                fields: vec![proto::Field::new("force", 3, force)],
+            })
+            .map_err(|e| format!("advance: {e}"))?;
+        let d = field(&r.fields, "displacement").ok_or("no displacement field")?;
+        // pushed along +y at mid-span: it moves that way
+        if !(d.values.len() == 15 && d.values[3 * 2 + 1] > 0.0) {
+            return Err(format!("displacement {:?}", d.values));
+        }
+        Ok(())
+    })();
+    if let Err(e) = result {
+        let _ = child.kill();
+        let _ = child.wait();
+        panic!("the Python node through the TLS router: {e}");
+    }
+    // The node watches fsi/demo/coupler/alive: when the token drops, it stops.
+    drop(presence);
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break Some(status),
+            Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(50)),
+            _ => break None,
+        }
+    };
+    if status.is_none() {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the Python node did not stop by itself within 10 s after the coupler's token dropped: {status:?}"
+    );
+    let _ = coupler.close();
+    let _ = router.close();
 }
