@@ -454,6 +454,29 @@ mod tests {
         }
         eprintln!("KFBI centre displacement error {worst:.3e}");
         assert!(worst > 0.0 && worst < 0.01, "centre error {worst}");
+        // Fig. 11: the deformed particle sheet matches the plate's shape at
+        // t = 0.12 s. The nodal deflection there is ∫V dt = 2π f(x) f(y)
+        // sin(ωt)/ω (ω = 2π: one period per second, as in Fig. 10); the
+        // mapping is linear, so the shape error relative to the largest
+        // deflection is that of the static shape: within 2 % over the interior
+        // (one kernel radius from the edges, where f(y) → 0), 5 % everywhere.
+        let amp = (2.0 * std::f64::consts::PI * 0.12).sin();
+        let nodal_t: Vec<f64> = nodal.iter().map(|v| v * amp).collect();
+        let mut wt = Vec::new();
+        map.nodes_to_particles(&nodal_t, &mut wt).unwrap();
+        let (mut interior, mut all): (f64, f64) = (0.0, 0.0);
+        for (i, p) in particles.iter().enumerate() {
+            let e = (wt[3 * i + 2] - amp * f(p[0], p[1])).abs() / amp;
+            all = all.max(e);
+            if p[0] > 0.075 && p[0] < 2.0 - 0.075 && p[1].abs() < 0.3 - 0.075 {
+                interior = interior.max(e);
+            }
+        }
+        eprintln!("KFBI sheet shape error at t = 0.12 s: interior {interior:.3e}, all {all:.3e}");
+        assert!(
+            interior < 0.02 && all < 0.05,
+            "shape error {interior} / {all}"
+        );
     }
 
     #[test]
