@@ -457,3 +457,35 @@ proptest! {
         }
     }
 }
+
+/// The error examples of deploy/scenes/README.md, exactly.
+#[test]
+fn the_documented_error_examples() {
+    let run = "[run]\nname = \"a\"\nend_time = 1\noutput_interval = 1\n";
+    let cases = [
+        (
+            "[run]\nname = \"a\"\nend_time = \"x\"\noutput_interval = 1\n".to_string(),
+            "s.toml:3:12: key `run.end_time`: invalid type: string \"x\", expected f64",
+        ),
+        (
+            format!("{run}[[probe]]\nname=\"p\"\nkind=\"pressure\"\n[[probe]]\nname=\"q\"\nkind=\"nope\"\n"),
+            "s.toml:10:6: key `probe[1].kind`: unknown variant `nope`, expected one of `displacement`, `von_mises`, `pressure`, `water_height`, `surge_front`",
+        ),
+        (
+            format!("{run}[[probe]]\nname=\"p\"\nkind=\"pressure\"\nposition=[1,\n \"a\"]\n"),
+            "s.toml:9:2: key `probe[0].position[1]`: invalid type: string \"a\", expected f64",
+        ),
+        (
+            "# c\n# d\n[fluid]\nx=1\n[run]\nname = \"a\"\nend_time = 1\n".to_string(),
+            "s.toml:5:1: key `run`: missing field `output_interval`",
+        ),
+        (
+            "[run]\nname = \"a\"\nend_time = = 1\n".to_string(),
+            "s.toml:3:12: key `run.end_time`: extra `=`, expected nothing",
+        ),
+    ];
+    for (text, want) in cases {
+        let e = load("s.toml", &text, &[]).expect_err("a broken scene loaded");
+        assert_eq!(e.to_string(), want);
+    }
+}
