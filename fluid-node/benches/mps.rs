@@ -74,14 +74,14 @@ fn lattice_matrix(m: usize) -> Matrix {
                                 continue;
                             }
                             let wv = w(rr, re);
-                            d += wv;
+                            d += wv as f32 as f64;
                             let (a, b2, c2) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
                             let inside = |v: i64| v >= 0 && v < m as i64;
                             // Dirichlet outside the cube except below (bottom z = 0 is a wall row).
                             if inside(a) && inside(b2) && inside(c2) {
                                 ch.col
                                     .push(idx(a as usize, b2 as usize, c2 as usize) as u32);
-                                ch.val.push(-wv);
+                                ch.val.push(-wv as f32);
                             }
                         }
                     }

@@ -168,13 +168,12 @@ impl Participant for FluidParticipant {
 
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
         let pool = self.threads.take();
-        let out = {
-            let fluid = self.fluid()?;
-            let run = |fluid: &mut Fluid| advance_impl(fluid, req);
-            match &pool {
-                Some(p) => p.install(|| run(fluid)),
-                None => run(fluid),
-            }
+        let out = match self.fluid.as_mut() {
+            None => Err(ParticipantError::state("configure has not been called")),
+            Some(fluid) => match &pool {
+                Some(p) => p.install(|| advance_impl(fluid, req)),
+                None => advance_impl(fluid, req),
+            },
         };
         self.threads = pool;
         out

@@ -14,7 +14,9 @@ pub struct ChunkCsr {
     pub row0: usize,
     pub start: Vec<u32>,
     pub col: Vec<u32>,
-    pub val: Vec<f64>,
+    /// Off-diagonal values in single precision (8 bytes per entry with the
+    /// column: the SpMV is memory bound). The diagonal is kept in f64.
+    pub val: Vec<f32>,
 }
 
 /// A = diag + off-diagonal CSR.
@@ -58,7 +60,7 @@ impl Matrix {
                     let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
                     let mut acc = self.diag[r] * x[r];
                     for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
-                        acc += v * x[j as usize];
+                        acc += v as f64 * x[j as usize];
                     }
                     *yk = acc;
                     dot += x[r] * acc;
@@ -159,7 +161,7 @@ pub fn pcg_jacobi(
     let mut it = 0;
     while rr.sqrt() > target && it < max_iter {
         let pq = a.spmv_dot(&w.p, &mut w.q);
-        if !(pq > 0.0) {
+        if pq.is_nan() || pq <= 0.0 {
             break;
         }
         let alpha = rz / pq;

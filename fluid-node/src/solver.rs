@@ -58,6 +58,9 @@ pub struct FluidState {
     pub ppe_solves: u64,
 }
 
+/// Displacement and velocity of each interface point (m, m/s).
+pub type PatchFields<'a> = (&'a [[f64; 3]], &'a [[f64; 3]]);
+
 /// Derived parameters.
 #[derive(Clone, Debug)]
 pub struct Params {
@@ -428,7 +431,7 @@ impl Fluid {
     pub fn step(
         &mut self,
         dt: f64,
-        patch_end: Option<(&[[f64; 3]], &[[f64; 3]])>,
+        patch_end: Option<PatchFields<'_>>,
     ) -> Result<StepStats, FluidError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(FluidError::State(format!("time step {dt} is not positive")));
@@ -450,7 +453,7 @@ impl Fluid {
             self.state.patch_vel.copy_from_slice(v);
         }
         let t0 = Instant::now();
-        if self.params.reorder > 0 && self.state.step % self.params.reorder as u64 == 0 {
+        if self.params.reorder > 0 && self.state.step.is_multiple_of(self.params.reorder as u64) {
             self.reorder();
         }
         self.ensure_index();
@@ -649,8 +652,11 @@ impl Fluid {
                             let d = sub(&pstar[ju], &pi);
                             let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
                             if w > 0.0 {
-                                let a = c_lap * w;
-                                diag += a;
+                                // The diagonal sums the same rounded values
+                                // as the off-diagonal entries, so rows keep
+                                // zero sums (plus their Dirichlet part).
+                                let a = (c_lap * w) as f32;
+                                diag += a as f64;
                                 if surface[ju] == 0 {
                                     ch.col.push(row_of[ju]);
                                     ch.val.push(-a);
@@ -799,9 +805,9 @@ impl Fluid {
                 })
                 .collect();
             for (i, dv) in fixes {
-                for a in 0..3 {
-                    sc.vel_new[i][a] += dv[a];
-                    sc.pos_new[i][a] += dt * dv[a];
+                for (a, d) in dv.iter().enumerate() {
+                    sc.vel_new[i][a] += d;
+                    sc.pos_new[i][a] += dt * d;
                 }
             }
         }
@@ -836,7 +842,9 @@ impl Fluid {
         let p = &self.params;
         let dim = p.dim;
         let up = dim - 1;
-        let half = 0.5 * p.l0;
+        // Through a wall = past the outer face of the wall layer (wall
+        // particle centres are l0/2 outside the inner box, the layer ends at l0).
+        let half = p.l0;
         // Flexible face: allow its outward displacement.
         let mut out_disp = 0.0f64;
         if let Some(fc) = p.face {
@@ -902,7 +910,7 @@ impl Fluid {
     pub fn advance_to(
         &mut self,
         t_end: f64,
-        patch_end: Option<(&[[f64; 3]], &[[f64; 3]])>,
+        patch_end: Option<PatchFields<'_>>,
         mut on_step: impl FnMut(&StepStats),
     ) -> Result<u32, FluidError> {
         let t_start = self.state.t;
