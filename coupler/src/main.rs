@@ -50,6 +50,14 @@ enum Cmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
     },
+    /// Render a particle snapshot (`fluid_NNNNN.vtp`) as a side view PNG coloured by pressure.
+    Render {
+        vtp: PathBuf,
+        #[arg(long, default_value = "frame.png")]
+        out: PathBuf,
+        #[arg(long, default_value = "pressure")]
+        field: String,
+    },
     /// Compare two runs (e.g. rigid against elastic) and write `compare.md`.
     Compare {
         a: PathBuf,
@@ -147,6 +155,12 @@ fn main() -> ExitCode {
                 .map_err(anyhow::Error::from),
             other => Err(anyhow::anyhow!("unknown study `{other}` (known: coupling)")),
         },
+        Cmd::Render { vtp, out, field } => {
+            let title = format!("{} ({field})", vtp.display());
+            coupler::plots::render_particles(&vtp, &out, &field, &title)
+                .map(|_| ExitCode::SUCCESS)
+                .map_err(anyhow::Error::from)
+        }
         Cmd::Compare { a, b, out } => coupler::compare::compare_cmd(&a, &b, out.as_deref())
             .map(|_| ExitCode::SUCCESS)
             .map_err(anyhow::Error::from),
