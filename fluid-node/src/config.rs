@@ -217,6 +217,12 @@ pub struct StabilizationSpec {
     /// Pairs closer than this × l0 that approach each other collide (default 0.5).
     #[serde(default = "d_coll_dist")]
     pub collision_distance: f64,
+    /// Fluid–wall pairs (wall or dummy) closer than this × l0 that approach
+    /// collide, the wall taking no momentum (default 0.8; fluid rests at 1 l0
+    /// from the wall particles). Guards against particles slipping between
+    /// wall particles at impacts.
+    #[serde(default = "d_wall_coll")]
+    pub wall_collision_distance: f64,
     /// Restitution coefficient of the collision (default 0.2).
     #[serde(default = "d_coll_e")]
     pub collision_restitution: f64,
@@ -231,6 +237,9 @@ fn d_true() -> bool {
 fn d_coll_dist() -> f64 {
     0.5
 }
+fn d_wall_coll() -> f64 {
+    0.8
+}
 fn d_coll_e() -> f64 {
     0.2
 }
@@ -244,6 +253,7 @@ impl Default for StabilizationSpec {
             clamp_negative_pressure: true,
             collision: true,
             collision_distance: d_coll_dist(),
+            wall_collision_distance: d_wall_coll(),
             collision_restitution: d_coll_e(),
             gradient: d_grad(),
         }
@@ -413,6 +423,15 @@ impl FluidSection {
         {
             return Err(doc.invalid(
                 "fluid.stabilization.collision_distance",
+                "must be in (0, 1) spacings",
+            ));
+        }
+        if !(st.wall_collision_distance.is_finite()
+            && st.wall_collision_distance > 0.0
+            && st.wall_collision_distance < 1.0)
+        {
+            return Err(doc.invalid(
+                "fluid.stabilization.wall_collision_distance",
                 "must be in (0, 1) spacings",
             ));
         }

@@ -83,6 +83,7 @@ pub struct Params {
     pub clamp: bool,
     pub collision: bool,
     pub coll_dist: f64,
+    pub wall_coll_dist: f64,
     pub coll_e: f64,
     pub gradient: GradientForm,
     pub reorder: u32,
@@ -220,6 +221,7 @@ impl Fluid {
             clamp: f.stabilization.clamp_negative_pressure,
             collision: f.stabilization.collision,
             coll_dist: f.stabilization.collision_distance * l0,
+            wall_coll_dist: f.stabilization.wall_collision_distance * l0,
             coll_e: f.stabilization.collision_restitution,
             gradient: f.stabilization.gradient,
             reorder: f.reorder_interval,
@@ -772,6 +774,7 @@ impl Fluid {
         // 7. Collision safeguard (Jacobi style: reads the corrected velocities, writes new ones).
         if p.collision {
             let cd2 = p.coll_dist * p.coll_dist;
+            let wd2 = p.wall_coll_dist * p.wall_coll_dist;
             let e1 = 1.0 + p.coll_e;
             let pos_new = &sc.pos_new;
             let vel_new = &sc.vel_new;
@@ -787,7 +790,8 @@ impl Fluid {
                         let j = j as usize;
                         let d = sub(&pos_new[j], &pi);
                         let r2 = dot3(&d, &d);
-                        if r2 < cd2 && r2 > tiny {
+                        let lim = if kind[j] == Kind::Fluid { cd2 } else { wd2 };
+                        if r2 < lim && r2 > tiny {
                             let r = r2.sqrt();
                             let nrm = [d[0] / r, d[1] / r, d[2] / r];
                             let dv = sub(&vel_new[j], &vi);
