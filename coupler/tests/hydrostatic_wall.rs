@@ -107,3 +107,69 @@ fn elastic_wall_of_a_resting_tank_deflects_as_the_beam_under_hydrostatic_load() 
         }
     }
 }
+
+/// Added-mass stress test with the real MPS fluid (issue 4): the wall of the
+/// resting tank made light and flexible (ρ = 500 kg/m³, h = 5 mm, E = 0.5 GPa:
+/// 2.5 kg/m² against roughly ρ_w H ≈ 200 kg/m² of water moving with it). The
+/// explicit scheme must fail (the deflection grows until the fluid breaks
+/// down); the implicit scheme with Aitken must converge every window.
+/// Slow (about a minute on 2 cores): `cargo test -p coupler --test hydrostatic_wall -- --ignored`.
+#[test]
+#[ignore]
+fn light_wall_explicit_fails_implicit_converges() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/scenes/hydrostatic-2d-elastic-wall.toml"
+    );
+    let sets: Vec<String> = [
+        "structure.density=500",
+        "structure.thickness=0.005",
+        "structure.youngs_modulus=5e8",
+        "structure.rayleigh_alpha1=0",
+        "run.end_time=0.1",
+        "run.vtk=false",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let doc = SceneDoc::load(std::path::Path::new(path), &sets).unwrap();
+    let run_with = |cfg: CouplingConfig| {
+        let mut c = Coupling::new(
+            Some(Box::new(FluidParticipant::new())),
+            Some(Box::new(StructureParticipant::new())),
+            &doc.text,
+            0,
+            cfg,
+        )
+        .unwrap();
+        let opts = RunOptions {
+            name: "light-wall".into(),
+            end_time: 0.1,
+            output_interval: 0.01,
+            vtk: false,
+            out: None,
+            checkpoint_interval: 0,
+            resume: false,
+        };
+        let r = run(&mut c, &opts, &mut Quiet);
+        (
+            r.is_ok(),
+            c.total_iterations as f64 / c.windows().max(1) as f64,
+        )
+    };
+    let (ok, _) = run_with(CouplingConfig {
+        scheme: SchemeKind::Explicit,
+        ..CouplingConfig::default()
+    });
+    assert!(
+        !ok,
+        "the explicit scheme should break down on the light wall"
+    );
+    let (ok, mean) = run_with(CouplingConfig {
+        acceleration: coupler::config::AccelerationKind::Aitken,
+        max_iterations: 200,
+        ..CouplingConfig::default()
+    });
+    eprintln!("Aitken: mean iterations per window {mean:.2}");
+    assert!(ok, "implicit Aitken should converge");
+}
