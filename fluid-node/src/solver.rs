@@ -815,6 +815,58 @@ impl Fluid {
                 }
             }
         }
+        // 7b. Wall planes of the rigid tank faces: a fluid particle inside
+        // the wall layer (past the inner face of the tank, not yet past the
+        // outer face of the wall layer) is put back on the inner face and
+        // its outward normal velocity is reflected with the restitution.
+        // The particle collision alone does not hold such a particle: once
+        // it is past the wall particles' plane it moves away from them (no
+        // approach, no impulse) and their pressure pushes it further out.
+        if p.collision {
+            let e = p.coll_e;
+            let up = p.dim - 1;
+            let l0 = p.l0;
+            let flex = p.face.map(|fc| fc.axis_side());
+            sc.pos_new
+                .par_iter_mut()
+                .zip(sc.vel_new.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (x, v))| {
+                    if kind[i] != Kind::Fluid {
+                        return;
+                    }
+                    for a in 0..p.dim {
+                        // Side walls reach the top of the inner box; the
+                        // bottom spans the tank with its wall layer.
+                        let active = if a == up {
+                            (0..p.dim)
+                                .filter(|&b| b != up)
+                                .all(|b| x[b] >= p.lo[b] - l0 && x[b] <= p.hi[b] + l0)
+                        } else {
+                            x[up] < p.hi[up]
+                        };
+                        if !active {
+                            continue;
+                        }
+                        if flex != Some((a, false)) && x[a] < p.lo[a] && x[a] >= p.lo[a] - l0 {
+                            x[a] = p.lo[a];
+                            if v[a] < 0.0 {
+                                v[a] *= -e;
+                            }
+                        }
+                        if a != up
+                            && flex != Some((a, true))
+                            && x[a] > p.hi[a]
+                            && x[a] <= p.hi[a] + l0
+                        {
+                            x[a] = p.hi[a];
+                            if v[a] > 0.0 {
+                                v[a] *= -e;
+                            }
+                        }
+                    }
+                });
+        }
         st.time_correct = t4.elapsed().as_secs_f64();
 
         // 8. Checks (NaN, wall penetration) on the new values; on error the

@@ -267,6 +267,89 @@ fn wall_penetration_stops_with_face() {
     assert!(e.contains("x_min") && e.contains("step 1"), "{e}");
 }
 
+/// A fluid particle inside the wall layer (past the inner face, moving out)
+/// is put back on the inner face with its outward velocity reflected. Before
+/// this, such a particle was held by nothing: past the wall particles' plane
+/// it moves away from them (no collision impulse) and their pressure pushes
+/// it further out, until the wall-penetration check stopped the run.
+#[test]
+fn particle_inside_wall_layer_is_put_back() {
+    let mut f = fluid(DAM_2D, &["fluid.spacing=0.01"]);
+    let (lo, l0) = (f.params.lo[0], f.params.l0);
+    let mut s = f.state().clone();
+    // The fluid particle nearest the x_min wall, half-way up the column.
+    let i = (0..s.pos.len())
+        .filter(|&i| s.kind[i] == Kind::Fluid && (s.pos[i][1] - 0.105).abs() < 0.25 * l0)
+        .min_by(|&a, &b| s.pos[a][0].total_cmp(&s.pos[b][0]))
+        .unwrap();
+    let id = s.id[i];
+    s.pos[i][0] = lo - 0.3 * l0;
+    s.vel[i] = [-0.5, 0.0, 0.0];
+    f.set_state(s).unwrap();
+    f.step(1e-4, None).unwrap();
+    let s = f.state();
+    let k = s.id.iter().position(|&j| j == id).unwrap();
+    assert!(s.pos[k][0] >= lo, "x = {} (inner face {lo})", s.pos[k][0]);
+    assert!(s.vel[k][0] >= 0.0, "u = {}", s.vel[k][0]);
+}
+
+/// Even with the collision safeguard on, a particle that crosses the whole
+/// wall layer in one step is a real penetration: the run stops naming the
+/// step, the particle and the face.
+#[test]
+fn wall_penetration_through_layer_stops_with_collision_on() {
+    let mut f = fluid(DAM_2D, &["fluid.spacing=0.01"]);
+    let mut s = f.state().clone();
+    let i = s.kind.iter().position(|k| *k == Kind::Fluid).unwrap();
+    let id = s.id[i];
+    s.vel[i] = [-1e3, 0.0, 0.0];
+    f.set_state(s).unwrap();
+    match f.step(1e-4, None) {
+        Err(FluidError::Escaped {
+            step,
+            particle,
+            face,
+            ..
+        }) => {
+            assert_eq!((step, particle, face), (1, id, "x_min"));
+        }
+        other => panic!("expected Escaped, got {other:?}"),
+    }
+    assert_eq!(f.state().step, 0);
+}
+
+/// Regression: the coarse 3D rigid dam break (l0 = 0.06 m, Courant 0.2,
+/// Δt ≤ 2e-3 s) with the fluid–wall collision distance at the particle value
+/// (0.5 l0) stopped at step 476 (t = 0.952 s) with particle 1658 through
+/// z_min: it had crept into the bottom wall layer (z = -0.060 m with the
+/// wall particles at -0.03 m) over earlier steps. With the wall planes it
+/// must pass that time. (About 6 s in the dev profile.)
+#[test]
+fn dam_break_3d_coarse_particle_stays_out_of_bottom_wall_layer() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/scenes/dam-break-3d-rigid.toml"
+    ))
+    .unwrap();
+    let mut f = fluid(
+        &text,
+        &[
+            "fluid.spacing=0.06",
+            "fluid.courant=0.2",
+            "fluid.dt=2e-3",
+            "probe.0.position=[3.03,0.3,0.03]",
+            "fluid.stabilization.wall_collision_distance=0.5",
+        ],
+    );
+    // Same sub-step sequence as `fluid-node run` (output every 0.01 s).
+    for k in 1..=97 {
+        let t = k as f64 * 0.01;
+        if let Err(e) = f.advance_to(t, None, |_| {}) {
+            panic!("{e}");
+        }
+    }
+}
+
 #[test]
 fn bad_input_names_the_key() {
     let cases: &[(&[&str], &str)] = &[
