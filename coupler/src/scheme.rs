@@ -383,21 +383,27 @@ impl Coupling {
         if let Some(f) = &self.fluid {
             dt = dt.min(f.dt_next);
         }
+        if !dt.is_finite() || dt >= to_output * (1.0 - 1e-9) {
+            return to_output;
+        }
+        // Split what is left to the output time into equal windows no longer
+        // than dt, instead of full windows and a sliver: a sliver window (say
+        // 1e-4 s after 9e-4 s ones) makes the PPE's density term
+        // γ ρ/Δt² (n* − n0)/n0 eighty times stronger and the wall pressure
+        // spike at every output time (seen in the 3D elastic run).
+        let n = (to_output / dt - 1e-9).ceil().max(1.0);
+        let mut w = to_output / n;
         if let Some(s) = &self.structure {
-            // Quantize to whole structure steps so the structure never refactorizes.
+            // Whole structure steps, so the structure never refactorizes.
             let ds = s.reply.dt_max;
-            if ds.is_finite() && ds > 0.0 && dt.is_finite() && self.cfg.dt.is_none() {
-                dt = (dt / ds).floor().max(1.0) * ds;
+            if ds.is_finite() && ds > 0.0 && self.cfg.dt.is_none() {
+                w = (w / ds + 1e-6).floor().max(1.0) * ds;
             }
         }
-        if !dt.is_finite() {
-            dt = to_output;
-        }
-        // Land exactly on the output time when close.
-        if dt >= to_output * (1.0 - 1e-9) || to_output - dt < 1e-3 * dt {
+        if to_output - w < 1e-6 * w {
             to_output
         } else {
-            dt
+            w.min(to_output)
         }
     }
 

@@ -337,3 +337,31 @@ fn max_iterations_is_a_clear_error() {
         "{e}"
     );
 }
+
+/// Regression: windows before an output time are split evenly, never a
+/// sliver after full windows (a 1e-4 s window after 9e-4 s ones made the
+/// fluid's pressure spike at every output time in the 3D elastic run).
+#[test]
+fn windows_before_an_output_time_are_even_not_slivers() {
+    let (c, _, _) = build(
+        0.0,
+        0.0,
+        CouplingConfig {
+            dt: Some(9e-4),
+            ..cfg(SchemeKind::Implicit, AccelerationKind::IqnIls)
+        },
+    )
+    .unwrap();
+    let mut left: f64 = 0.01;
+    let mut windows = Vec::new();
+    while left > 1e-12 {
+        let w = c.next_dt(left);
+        windows.push(w);
+        left -= w;
+    }
+    let (lo, hi) = windows
+        .iter()
+        .fold((f64::MAX, 0.0f64), |a, &w| (a.0.min(w), a.1.max(w)));
+    assert!(hi <= 9e-4 * (1.0 + 1e-9), "{windows:?}");
+    assert!(lo > 0.8 * hi, "uneven windows {windows:?}");
+}
