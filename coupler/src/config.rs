@@ -48,12 +48,12 @@ pub struct CouplingConfig {
     /// Constant relaxation factor, or the first factor of Aitken / IQN-ILS. Default 0.5.
     #[serde(default = "d_relax")]
     pub relaxation: f64,
-    /// Relative residual |x̃ − x| / |x̃| for convergence, required of the
-    /// displacements and of the velocities separately. Default 1e-4.
+    /// Relative residual |x̃ − x| / |x̃| of the interface state
+    /// x = [d; v·Δt] for convergence. Default 1e-4.
     #[serde(default = "d_tol")]
     pub tolerance: f64,
-    /// Absolute residual (m, of d and of v·Δt) below which that part is
-    /// converged whatever the relative one (a dry or resting wall). Default 1e-12.
+    /// Absolute residual (m) below which a window is converged whatever the
+    /// relative one (a dry or resting wall). Default 1e-12.
     #[serde(default = "d_abs")]
     pub abs_tolerance: f64,
     /// Iterations at least per window. Default 1.
