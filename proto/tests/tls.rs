@@ -281,8 +281,13 @@ fn advance_bytes() -> Vec<u8> {
     .expect("encode advance")
 }
 
+/// Both tests use run id `demo` (the router's ACL names it): run them one at
+/// a time, or one test's node leaving is seen as the other's node dying.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn only_the_runs_certified_participants_join_and_talk_through_the_tls_router() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let start = Instant::now();
     let tmp = TempDir::new();
     let certs = tmp.0.join("certs");
@@ -529,6 +534,7 @@ fn only_the_runs_certified_participants_join_and_talk_through_the_tls_router() {
 /// ACL) and stops by itself when the token drops.
 #[test]
 fn the_python_structure_node_works_through_the_tls_router() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let py = Command::new("python3")
         .args(["-c", "import zenoh, msgpack, numpy"])
         .output()
