@@ -3,9 +3,9 @@
 //! (`compare.md`), a CSV (`compare.csv`) and a plot (`compare_pressure.png`).
 //!
 //! Definitions (stated in the table): the impact time is the first output
-//! time at which the pressure probe exceeds 5 % of its run maximum (and at
-//! least 50 Pa); the first peak is the largest pressure within 0.1 s after
-//! the impact.
+//! time at which the pressure probe exceeds 5 % of its run maximum, but at
+//! least 50 Pa and at most 500 Pa; the first peak is the largest pressure
+//! within 0.1 s after the impact.
 
 use crate::plots::{line_plot, run_probes, Csv, PlotError};
 use scene::ProbeKind;
@@ -34,7 +34,9 @@ pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
     if max <= 0.0 {
         return None;
     }
-    let thr = (0.05 * max).max(50.0);
+    // An absolute cap keeps a late non-physical spike (a thrown particle can
+    // read 800 kPa) from hiding the first impact.
+    let thr = (0.05 * max).clamp(50.0, 500.0);
     let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
     let peak = series
         .iter()
@@ -135,7 +137,7 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
     let imp = |f: &RunFigures| opt(f.impact_time, |v| format!("{v:.3} s"));
     let _ = writeln!(
         s,
-        "| first impact (p > 5 % of max) | {} | {} | 0.62 s |",
+        "| first impact at P | {} | {} | 0.62 s |",
         imp(a),
         imp(b)
     );
@@ -172,7 +174,7 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
     );
     let wt = |f: &RunFigures| opt(f.wall_time_s, |v| format!("{v:.1} s"));
     let _ = writeln!(s, "| wall time | {} | {} | – |", wt(a), wt(b));
-    s.push_str("\nImpact: first output time with p > max(5 % of the run's maximum, 50 Pa); first peak: the largest p within 0.1 s after it.\n");
+    s.push_str("\nImpact: first output time with p above 5 % of the run's maximum, clamped to [50, 500] Pa; first peak: the largest p within 0.1 s after it.\n");
     s
 }
 
