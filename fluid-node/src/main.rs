@@ -35,26 +35,7 @@ enum Cmd {
         threads: usize,
     },
     /// Serve the solver over Zenoh to the coupler.
-    Serve {
-        /// Run id (key expressions `fsi/<run>/ROLE/...`).
-        #[arg(long = "run-id")]
-        run_id: String,
-        /// Zenoh JSON5 configuration file (e.g. deploy/zenoh/client.json5).
-        #[arg(long)]
-        zenoh_config: Option<PathBuf>,
-        /// Zenoh endpoint to listen on (repeatable).
-        #[arg(long)]
-        listen: Vec<String>,
-        /// Zenoh endpoint to connect to, e.g. the coupler's or a router's (repeatable).
-        #[arg(long)]
-        connect: Vec<String>,
-        /// Worker threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Stop when the parent process exits (the coupler sets it for the nodes it starts).
-        #[arg(long)]
-        exit_with_parent: bool,
-    },
+    Serve(proto::node::ServeOptions),
 }
 
 fn main() -> Result<()> {
@@ -81,27 +62,13 @@ fn main() -> Result<()> {
             }
             run(&scene, &out, &sets)
         }
-        Cmd::Serve {
-            run_id,
-            zenoh_config,
-            listen,
-            connect,
-            threads,
-            exit_with_parent,
-        } => {
-            if threads > 0 {
+        Cmd::Serve(opts) => {
+            if opts.threads > 0 {
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
+                    .num_threads(opts.threads)
                     .build_global()
                     .context("thread pool")?;
             }
-            let opts = proto::node::ServeOptions {
-                run: run_id,
-                zenoh_config,
-                listen,
-                connect,
-                exit_with_parent,
-            };
             let end = proto::node::serve_node(
                 Box::new(fluid_node::participant::FluidParticipant::new()),
                 proto::Role::Fluid,

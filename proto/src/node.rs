@@ -9,19 +9,27 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Options of `<node> serve`.
-#[derive(Clone, Debug, Default)]
+/// Options of `<node> serve` (the same command line for every node binary).
+#[derive(Clone, Debug, Default, clap::Args)]
 pub struct ServeOptions {
-    /// Run id (`fsi/<run>/...`).
+    /// Run id (key expressions `fsi/<run>/<role>/...`).
+    #[arg(long = "run-id")]
     pub run: String,
-    /// Zenoh JSON5 configuration file.
+    /// Zenoh JSON5 configuration file (e.g. deploy/zenoh/client.json5).
+    #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
-    /// Endpoints to listen on.
+    /// Zenoh endpoint to listen on (repeatable).
+    #[arg(long)]
     pub listen: Vec<String>,
-    /// Endpoints to connect to (the coupler's listener or a router).
+    /// Zenoh endpoint to connect to, e.g. the coupler's or a router's (repeatable).
+    #[arg(long)]
     pub connect: Vec<String>,
+    /// Worker threads (0 = all cores); the binary sizes its thread pool with it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
     /// Stop serving when the parent process exits (set by the coupler for
     /// the nodes it starts, so a killed coupler leaves no node behind).
+    #[arg(long)]
     pub exit_with_parent: bool,
 }
 

@@ -45,26 +45,7 @@ enum Command {
         sets: Vec<String>,
     },
     /// Serve the solver over Zenoh to the coupler.
-    Serve {
-        /// Run id (key expressions `fsi/<run>/structure/...`).
-        #[arg(long = "run-id")]
-        run_id: String,
-        /// Zenoh JSON5 configuration file (e.g. deploy/zenoh/client.json5).
-        #[arg(long)]
-        zenoh_config: Option<PathBuf>,
-        /// Zenoh endpoint to listen on (repeatable).
-        #[arg(long)]
-        listen: Vec<String>,
-        /// Zenoh endpoint to connect to, e.g. the coupler's or a router's (repeatable).
-        #[arg(long)]
-        connect: Vec<String>,
-        /// Worker threads (0 = all cores).
-        #[arg(long, default_value_t = 0)]
-        threads: usize,
-        /// Stop when the parent process exits (the coupler sets it for the nodes it starts).
-        #[arg(long)]
-        exit_with_parent: bool,
-    },
+    Serve(proto::node::ServeOptions),
 }
 
 fn main() -> Result<()> {
@@ -80,30 +61,18 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Solve { scene, out, sets } => solve(&scene, &out, &sets),
         Command::Modes { scene, count, sets } => modes(&scene, count, &sets),
-        Command::Serve {
-            run_id,
-            zenoh_config,
-            listen,
-            connect,
-            threads,
-            exit_with_parent,
-        } => {
-            if threads > 0 {
+        Command::Serve(opts) => {
+            if opts.threads > 0 {
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
+                    .num_threads(opts.threads)
                     .build_global()
                     .context("thread pool")?;
             }
-            let opts = proto::node::ServeOptions {
-                run: run_id,
-                zenoh_config,
-                listen,
-                connect,
-                exit_with_parent,
-            };
-            let participant = structure_node::participant::StructureParticipant::new();
-            let end =
-                proto::node::serve_node(Box::new(participant), proto::Role::Structure, &opts)?;
+            let end = proto::node::serve_node(
+                Box::new(structure_node::participant::StructureParticipant::new()),
+                proto::Role::Structure,
+                &opts,
+            )?;
             tracing::info!(?end, "structure node done");
             Ok(())
         }
