@@ -40,71 +40,7 @@ pub fn line_plot(
     y_label: &str,
     series: &[Series],
 ) -> Result<(), PlotError> {
-    register_font();
-    let file = path.display().to_string();
-    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
-        file: file.clone(),
-        message: e.to_string(),
-    };
-    let pts = series
-        .iter()
-        .flat_map(|(_, v)| v.iter())
-        .filter(|(x, y)| x.is_finite() && y.is_finite());
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for &(x, y) in pts {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    if x0 > x1 {
-        return Ok(()); // nothing to draw
-    }
-    if x1 - x0 < 1e-300 {
-        x1 = x0 + 1.0;
-    }
-    let pad = ((y1 - y0) * 0.05).max(1e-12 * y1.abs().max(1.0));
-    let (y0, y1) = (y0 - pad, y1 + pad);
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| draw_err(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(&e))?;
-    for (i, (name, v)) in series.iter().enumerate() {
-        let color = Palette99::pick(i).to_rgba();
-        chart
-            .draw_series(LineSeries::new(
-                v.iter()
-                    .copied()
-                    .filter(|(x, y)| x.is_finite() && y.is_finite()),
-                color.stroke_width(2),
-            ))
-            .map_err(|e| draw_err(&e))?
-            .label(name.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(&e))?;
-    root.present().map_err(|e| draw_err(&e))?;
-    Ok(())
+    xy_plot(path, title, x_label, y_label, series, false)
 }
 
 /// Draw one marker per point (e.g. error against wall time), with a legend.
@@ -115,19 +51,32 @@ pub fn scatter_plot(
     y_label: &str,
     series: &[Series],
 ) -> Result<(), PlotError> {
+    xy_plot(path, title, x_label, y_label, series, true)
+}
+
+/// The one drawing routine behind [`line_plot`] and [`scatter_plot`].
+fn xy_plot(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    markers: bool,
+) -> Result<(), PlotError> {
     register_font();
     let file = path.display().to_string();
     let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
         file: file.clone(),
         message: e.to_string(),
     };
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
     let pts: Vec<(f64, f64)> = series
         .iter()
         .flat_map(|(_, v)| v.iter().copied())
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .filter(finite)
         .collect();
     if pts.is_empty() {
-        return Ok(());
+        return Ok(()); // nothing to draw
     }
     let (x0, x1) = pts
         .iter()
@@ -135,8 +84,16 @@ pub fn scatter_plot(
     let (y0, y1) = pts
         .iter()
         .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
-    let px = ((x1 - x0) * 0.1).max(1e-3 * x1.abs().max(1.0));
-    let py = ((y1 - y0) * 0.1).max(0.1);
+    // Lines fill the width; markers get a margin so none sits on the frame.
+    let (px, py) = if markers {
+        (
+            ((x1 - x0) * 0.1).max(1e-3 * x1.abs().max(1.0)),
+            ((y1 - y0) * 0.1).max(0.1),
+        )
+    } else {
+        (0.0, ((y1 - y0) * 0.05).max(1e-12 * y1.abs().max(1.0)))
+    };
+    let x1 = if x1 - x0 < 1e-300 { x0 + 1.0 } else { x1 };
     let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(&e))?;
     let mut chart = ChartBuilder::on(&root)
@@ -155,11 +112,25 @@ pub fn scatter_plot(
         .map_err(|e| draw_err(&e))?;
     for (i, (name, v)) in series.iter().enumerate() {
         let color = Palette99::pick(i).to_rgba();
-        chart
-            .draw_series(v.iter().map(|&p| Circle::new(p, 6, color.filled())))
-            .map_err(|e| draw_err(&e))?
-            .label(name.clone())
-            .legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
+        let drawn = if markers {
+            chart
+                .draw_series(
+                    v.iter()
+                        .filter(|p| finite(p))
+                        .map(|&p| Circle::new(p, 6, color.filled())),
+                )
+                .map_err(|e| draw_err(&e))?
+        } else {
+            chart
+                .draw_series(LineSeries::new(
+                    v.iter().copied().filter(finite),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| draw_err(&e))?
+        };
+        drawn.label(name.clone()).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3))
+        });
     }
     chart
         .configure_series_labels()
