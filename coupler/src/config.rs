@@ -95,6 +95,20 @@ pub struct CouplingConfig {
     /// Time limit for one `advance` call over the bus, s. Default 600.
     #[serde(default = "d_timeout")]
     pub advance_timeout: f64,
+    /// Time limit for every other call over the bus (`write_checkpoint`,
+    /// `read_checkpoint`, `snapshot`, `save_state`, `load_state`,
+    /// `finalize`), s; `configure` gets the larger of this and 300 s.
+    /// A node that does not answer in time is declared hung. Default 120.
+    #[serde(default = "d_request_timeout")]
+    pub request_timeout: f64,
+    /// Re-attach: when a node is lost (its liveliness token dropped: killed,
+    /// or the router connection gone), wait up to this many seconds for a
+    /// node of the same role on the same run id to come back, then roll the
+    /// coupler and both nodes back to the last restart checkpoint
+    /// (`checkpoint_interval`) and go on. Nodes the coupler started itself
+    /// are restarted by it. 0 = off (the run stops with an error). Default 0.
+    #[serde(default)]
+    pub reattach_timeout: f64,
 }
 
 fn d_scheme() -> SchemeKind {
@@ -136,6 +150,9 @@ fn d_true() -> bool {
 fn d_timeout() -> f64 {
     600.0
 }
+fn d_request_timeout() -> f64 {
+    120.0
+}
 
 impl Default for CouplingConfig {
     fn default() -> Self {
@@ -156,6 +173,8 @@ impl Default for CouplingConfig {
             skip_dry: true,
             checkpoint_interval: 0,
             advance_timeout: d_timeout(),
+            request_timeout: d_request_timeout(),
+            reattach_timeout: 0.0,
         }
     }
 }
@@ -196,6 +215,21 @@ impl CouplingConfig {
         }
         if !pos(self.advance_timeout) {
             return Err(doc.invalid("coupling.advance_timeout", "must be positive (s)"));
+        }
+        if !pos(self.request_timeout) {
+            return Err(doc.invalid("coupling.request_timeout", "must be positive (s)"));
+        }
+        if !(self.reattach_timeout.is_finite() && self.reattach_timeout >= 0.0) {
+            return Err(doc.invalid(
+                "coupling.reattach_timeout",
+                "must be a non-negative number of seconds (0 = off)",
+            ));
+        }
+        if self.reattach_timeout > 0.0 && self.checkpoint_interval == 0 {
+            return Err(doc.invalid(
+                "coupling.reattach_timeout",
+                "re-attaching restores the last checkpoint: set coupling.checkpoint_interval too",
+            ));
         }
         Ok(())
     }

@@ -5,9 +5,9 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use coupler::config::CouplingConfig;
-use coupler::run::{run, Progress, RunOptions};
+use coupler::run::{run_with_reattach, Progress, Reattach, RunOptions};
 use coupler::scheme::{Coupling, CouplingError, WindowReport};
-use proto::bus::{Bus, BusConfig, Timeouts};
+use proto::bus::{Bus, BusConfig, Router, Timeouts};
 use proto::{Participant, Role};
 use scene::{ProbeSpec, RunSection, SceneDoc};
 use serde::Deserialize;
@@ -57,6 +57,19 @@ enum Cmd {
         out: PathBuf,
         #[arg(long, default_value = "pressure")]
         field: String,
+    },
+    /// Run a Zenoh router in this process until killed: what
+    /// `zenohd -c deploy/zenoh/router.json5` does for a run (no plugins).
+    /// Coupler and nodes join it as clients (deploy/zenoh/client.json5).
+    Router {
+        /// Zenoh JSON5 configuration (e.g. deploy/zenoh/router.json5); the
+        /// mode is forced to `router`.
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        /// Endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable;
+        /// replaces the file's endpoints).
+        #[arg(long)]
+        listen: Vec<String>,
     },
     /// Compare two runs (e.g. rigid against elastic) and write `compare.md`.
     Compare {
@@ -162,6 +175,10 @@ fn main() -> ExitCode {
                 .map(|_| ExitCode::SUCCESS)
                 .map_err(anyhow::Error::from)
         }
+        Cmd::Router {
+            zenoh_config,
+            listen,
+        } => router_cmd(zenoh_config.as_deref(), &listen),
         Cmd::Compare { a, b, out } => coupler::compare::compare_cmd(&a, &b, out.as_deref())
             .map(|_| ExitCode::SUCCESS)
             .map_err(anyhow::Error::from),
@@ -206,6 +223,14 @@ impl Drop for Children {
     }
 }
 
+fn router_cmd(zenoh_config: Option<&Path>, listen: &[String]) -> Result<ExitCode> {
+    let router = Router::open(zenoh_config, listen).context("opening the Zenoh router")?;
+    tracing::info!(zid = %router.zid(), ?listen, "router up; stop it with Ctrl-C or SIGTERM");
+    loop {
+        std::thread::sleep(Duration::from_secs(3600));
+    }
+}
+
 fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free tcp port")?;
     Ok(l.local_addr()?.port())
@@ -233,12 +258,28 @@ fn node_binary(name: &str) -> Result<PathBuf> {
     )
 }
 
-fn spawn_node(role: Role, run_id: &str, connect: &str, threads: u32, out: &Path) -> Result<Child> {
+/// How to start a node process (and start it again after it died).
+#[derive(Clone)]
+struct NodeSpawn {
+    run_id: String,
+    connect: String,
+    threads: u32,
+    out: PathBuf,
+}
+
+/// Start a node; `append` keeps the log of a node that died before.
+fn spawn_node(role: Role, s: &NodeSpawn, append: bool) -> Result<Child> {
+    let (run_id, connect, threads, out) = (&s.run_id, &s.connect, s.threads, &s.out);
     let bin = node_binary(match role {
         Role::Fluid => "fluid-node",
         Role::Structure => "structure-node",
     })?;
-    let log = std::fs::File::create(out.join(format!("{}-node.log", role.as_str())))
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(append)
+        .truncate(!append)
+        .open(out.join(format!("{}-node.log", role.as_str())))
         .context("creating the node log file")?;
     let child = Command::new(&bin)
         .arg("serve")
@@ -326,6 +367,43 @@ impl Drop for Bar {
     }
 }
 
+/// Re-attaching lost nodes over the bus (`coupling.reattach_timeout`):
+/// nodes this coupler started are started again; attached nodes must be
+/// restarted by whoever started them, with the same run id.
+struct BusReattach {
+    bus: Bus,
+    timeouts: Timeouts,
+    wait: Duration,
+    spawn: Option<NodeSpawn>,
+    children: Children,
+}
+
+impl Reattach for BusReattach {
+    fn timeout(&self) -> Duration {
+        self.wait
+    }
+
+    fn reattach(&mut self, role: Role) -> std::result::Result<Box<dyn Participant>, String> {
+        if let Some(s) = &self.spawn {
+            if let Some(i) = self.children.0.iter().position(|(r, _)| *r == role) {
+                let (_, mut old) = self.children.0.remove(i);
+                let _ = old.kill();
+                let status = old.wait().map(|s| s.to_string()).unwrap_or_default();
+                tracing::warn!(%role, %status, "the node process ended; starting it again");
+            }
+            let child = spawn_node(role, s, true).map_err(|e| format!("{e:#}"))?;
+            self.children.0.push((role, child));
+        }
+        let mut t = self.timeouts;
+        t.connect = self.wait;
+        // A node that was not restarted (router lost) may still be busy with
+        // the call that was cut off: it answers hello after it.
+        t.hello = t.hello.max(t.advance);
+        let remote = self.bus.connect(role, t).map_err(|e| e.to_string())?;
+        Ok(Box::new(remote))
+    }
+}
+
 fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
     let doc = match (&args.resume, &args.scene) {
         (Some(dir), _) => SceneDoc::load(&dir.join("scene.toml"), &[])?,
@@ -366,7 +444,8 @@ fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
     }
 
     let mut _children = Children(Vec::new());
-    let mut _bus: Option<Bus> = None;
+    let mut _bus: Option<(Bus, Timeouts)> = None;
+    let mut spawn: Option<NodeSpawn> = None;
     let mut fluid: Option<Box<dyn Participant>> = None;
     let mut structure: Option<Box<dyn Participant>> = None;
     if args.in_process {
@@ -422,18 +501,28 @@ fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
                 .cloned()
                 .or_else(|| args.connect.first().cloned())
                 .context("no endpoint for the nodes to connect to")?;
+            let s = NodeSpawn {
+                run_id: run_id.clone(),
+                connect: target,
+                threads: args.threads,
+                out: args.out.clone(),
+            };
             for r in &roles {
-                _children.0.push((
-                    *r,
-                    spawn_node(*r, &run_id, &target, args.threads, &args.out)?,
-                ));
+                _children.0.push((*r, spawn_node(*r, &s, false)?));
             }
+            spawn = Some(s);
         }
-        let mut timeouts = Timeouts {
+        let req = Duration::from_secs_f64(cfg.request_timeout);
+        let timeouts = Timeouts {
             connect: Duration::from_secs_f64(args.wait),
-            ..Timeouts::default()
+            hello: req.min(Duration::from_secs(10)),
+            configure: req.max(Duration::from_secs(300)),
+            checkpoint: req,
+            advance: Duration::from_secs_f64(cfg.advance_timeout),
+            snapshot: req,
+            state: req,
+            finalize: req,
         };
-        timeouts.advance = Duration::from_secs_f64(cfg.advance_timeout);
         tracing::info!(run = %run_id, ?roles, "waiting for nodes");
         for r in &roles {
             let remote = bus
@@ -444,10 +533,11 @@ fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
                 Role::Structure => structure = Some(Box::new(remote)),
             }
         }
-        _bus = Some(bus);
+        _bus = Some((bus, timeouts));
     }
 
     let checkpoint_interval = cfg.checkpoint_interval;
+    let reattach_timeout = cfg.reattach_timeout;
     let mut coupling = match Coupling::new(fluid, structure, &doc.text, args.threads, cfg) {
         Ok(c) => c,
         Err(e) => return Ok(report_error(&e)),
@@ -461,8 +551,26 @@ fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
         checkpoint_interval,
         resume: args.resume.is_some(),
     };
+    let mut reattach = match _bus {
+        Some((bus, timeouts)) if reattach_timeout > 0.0 => Some(BusReattach {
+            bus,
+            timeouts,
+            wait: Duration::from_secs_f64(reattach_timeout),
+            spawn,
+            children: std::mem::replace(&mut _children, Children(Vec::new())),
+        }),
+        other => {
+            _bus = other;
+            None
+        }
+    };
     let mut bar = Bar::new(sc.run.end_time);
-    let result = run(&mut coupling, &opts, &mut bar);
+    let result = run_with_reattach(
+        &mut coupling,
+        &opts,
+        &mut bar,
+        reattach.as_mut().map(|r| r as &mut dyn Reattach),
+    );
     drop(bar);
     match result {
         Ok(r) => {
@@ -489,7 +597,9 @@ fn report_error(e: &CouplingError) -> ExitCode {
         CouplingError::Participant { source, .. } if source.kind == proto::ErrorKind::Config => {
             EXIT_INPUT
         }
-        CouplingError::Participant { .. } | CouplingError::NonFinite { .. } => EXIT_NODE,
+        CouplingError::Participant { .. }
+        | CouplingError::NonFinite { .. }
+        | CouplingError::NotReattached { .. } => EXIT_NODE,
         _ => EXIT_ERROR,
     })
 }

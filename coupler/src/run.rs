@@ -6,14 +6,14 @@
 //! error (status `error` with the message), so a failed run keeps all it had.
 
 use crate::scheme::{CouplerState, Coupling, CouplingError, WindowReport};
-use proto::Role;
+use proto::{Participant, Role};
 use scene::output::{write_summary, ProbeWriter};
 use scene::vtk::{write_vtp, PointData, PvdSeries};
 use serde::{Deserialize, Serialize};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Options of a run.
 #[derive(Clone, Debug)]
@@ -47,6 +47,21 @@ const RESTART_VERSION: u32 = 1;
 pub trait Progress {
     fn window(&mut self, report: &WindowReport, end_time: f64);
 }
+
+/// How a lost node is brought back (implemented over the bus by the
+/// `coupler` binary; see [`run_with_reattach`]).
+pub trait Reattach {
+    /// How long [`Reattach::reattach`] waits at most.
+    fn timeout(&self) -> Duration;
+    /// Wait (at most [`Reattach::timeout`]) for a `role` node to be back on
+    /// the bus (starting a new one if this process started the lost one),
+    /// say hello, and return it; configuring it is the caller's job. The
+    /// error says why there is none.
+    fn reattach(&mut self, role: Role) -> Result<Box<dyn Participant>, String>;
+}
+
+/// Most recoveries in one run (a node that keeps dying stops the run).
+pub const MAX_RECOVERIES: u32 = 5;
 
 /// No progress display.
 pub struct Quiet;
@@ -257,6 +272,23 @@ pub fn run(
     opts: &RunOptions,
     progress: &mut dyn Progress,
 ) -> Result<RunResult, CouplingError> {
+    run_with_reattach(c, opts, progress, None)
+}
+
+/// [`run`], and when a node is lost (a call fails with
+/// [`proto::ErrorKind::Unavailable`]) and `reattach` is given: wait for the
+/// node to come back, configure both nodes again, roll the coupler and both
+/// nodes back to the last restart checkpoint in `OUT/checkpoint/` (the
+/// `--resume` path: probes.csv and coupling.csv are cut back to it) and go
+/// on. Without a checkpoint, or when the node does not come back in time,
+/// the run stops with [`CouplingError::NotReattached`]. At most
+/// [`MAX_RECOVERIES`] times per run.
+pub fn run_with_reattach(
+    c: &mut Coupling,
+    opts: &RunOptions,
+    progress: &mut dyn Progress,
+    reattach: Option<&mut dyn Reattach>,
+) -> Result<RunResult, CouplingError> {
     let start = Instant::now();
     let names = c.probe_names();
     let mut k_out = 1;
@@ -270,7 +302,17 @@ pub fn run(
         _ => Outputs::new(opts, names.clone())?,
     };
     let mut rows = Vec::new();
-    let result = drive(c, opts, progress, &mut out, &mut rows, k_out);
+    let mut recoveries = 0;
+    let result = drive(
+        c,
+        opts,
+        progress,
+        &mut out,
+        &mut rows,
+        k_out,
+        reattach,
+        &mut recoveries,
+    );
     let wall = start.elapsed().as_secs_f64();
     let windows = c.windows();
     let mut summary = serde_json::json!({
@@ -285,6 +327,7 @@ pub fn run(
         "unconverged_windows": c.unconverged_windows,
         "skipped_structure_windows": c.skipped_windows,
         "coupled": c.is_coupled(),
+        "reattached": recoveries,
         "probes": out.probes.stats_json(),
     });
     if let Some((v, t, p)) = out.max_vm {
@@ -317,6 +360,7 @@ pub fn run(
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn drive(
     c: &mut Coupling,
     opts: &RunOptions,
@@ -324,6 +368,8 @@ fn drive(
     out: &mut Outputs,
     rows: &mut Vec<(f64, Vec<f64>)>,
     mut k_out: u64,
+    mut reattach: Option<&mut dyn Reattach>,
+    recoveries: &mut u32,
 ) -> Result<(), CouplingError> {
     // Initial state: probes are not known before the first advance, so the
     // first row is written after the first output interval; snapshots start at t = 0.
@@ -333,26 +379,143 @@ fn drive(
     let eps = 1e-9 * opts.output_interval;
     let mut last_ckpt = c.windows();
     while c.time() < opts.end_time - eps {
-        let next_out = (k_out as f64 * opts.output_interval).min(opts.end_time);
-        let dt = c.next_dt(next_out - c.time());
-        let report = c.step(dt)?;
-        out.window(&report)?;
-        progress.window(&report, opts.end_time);
-        if c.time() >= next_out - eps {
-            let values = c.probe_values();
-            out.probes.push(c.time(), &values)?;
-            rows.push((c.time(), values));
-            out.snapshot(c, c.time())?;
-            k_out += 1;
-            if opts.checkpoint_interval > 0 && c.windows() - last_ckpt >= opts.checkpoint_interval {
-                if let Some(dir) = &out.dir {
-                    save_checkpoint(c, dir, k_out, out)?;
-                    last_ckpt = c.windows();
-                }
+        let e = match window(c, opts, progress, out, rows, &mut k_out, &mut last_ckpt) {
+            Ok(()) => continue,
+            Err(e) => e,
+        };
+        let (Some(r), Some(role)) = (reattach.as_deref_mut(), e.lost_role()) else {
+            return Err(e);
+        };
+        if *recoveries >= MAX_RECOVERIES {
+            tracing::error!(
+                recoveries = *recoveries,
+                "a node was lost again; no more re-attaching"
+            );
+            return Err(e);
+        }
+        *recoveries += 1;
+        let meta = recover(c, opts, out, rows, r, role, e)?;
+        k_out = meta.k_out;
+        last_ckpt = meta.coupler.window;
+    }
+    Ok(())
+}
+
+/// One window and the outputs due after it.
+fn window(
+    c: &mut Coupling,
+    opts: &RunOptions,
+    progress: &mut dyn Progress,
+    out: &mut Outputs,
+    rows: &mut Vec<(f64, Vec<f64>)>,
+    k_out: &mut u64,
+    last_ckpt: &mut u64,
+) -> Result<(), CouplingError> {
+    let eps = 1e-9 * opts.output_interval;
+    let next_out = (*k_out as f64 * opts.output_interval).min(opts.end_time);
+    let dt = c.next_dt(next_out - c.time());
+    let report = c.step(dt)?;
+    out.window(&report)?;
+    progress.window(&report, opts.end_time);
+    if c.time() >= next_out - eps {
+        let values = c.probe_values();
+        out.probes.push(c.time(), &values)?;
+        rows.push((c.time(), values));
+        out.snapshot(c, c.time())?;
+        *k_out += 1;
+        if opts.checkpoint_interval > 0 && c.windows() - *last_ckpt >= opts.checkpoint_interval {
+            if let Some(dir) = &out.dir {
+                save_checkpoint(c, dir, *k_out, out)?;
+                *last_ckpt = c.windows();
             }
         }
     }
     Ok(())
+}
+
+/// Bring back the node of `role` lost with error `lost` (and any other
+/// found lost on the way), reconfigure both nodes, and restore the last
+/// checkpoint into them, the coupler and the output files.
+fn recover(
+    c: &mut Coupling,
+    opts: &RunOptions,
+    out: &mut Outputs,
+    rows: &mut Vec<(f64, Vec<f64>)>,
+    r: &mut dyn Reattach,
+    role: Role,
+    lost: CouplingError,
+) -> Result<RestartMeta, CouplingError> {
+    let (window, t) = (c.windows(), c.time());
+    let cause = lost.to_string();
+    let fail = |role: Role, waited: Duration, reason: String| CouplingError::NotReattached {
+        role: role.as_str(),
+        window,
+        t,
+        waited_s: waited.as_secs_f64(),
+        reason,
+        cause: cause.clone(),
+    };
+    let Some(dir) = out.dir.clone() else {
+        return Err(lost);
+    };
+    if !dir.join("checkpoint").exists() && !dir.join("checkpoint.old").exists() {
+        return Err(fail(
+            role,
+            Duration::ZERO,
+            format!(
+                "no restart checkpoint in {} yet to roll back to",
+                dir.display()
+            ),
+        ));
+    }
+    let start = Instant::now();
+    let mut pending = vec![role];
+    // Each pass re-attaches at least one more lost node; two nodes → at
+    // most three passes (the last one succeeds or fails for another reason).
+    for _ in 0..3 {
+        for role in pending.drain(..) {
+            tracing::warn!(
+                %role,
+                window,
+                t,
+                timeout_s = r.timeout().as_secs_f64(),
+                error = %cause,
+                "node lost; waiting for it to re-attach"
+            );
+            let p = r
+                .reattach(role)
+                .map_err(|reason| fail(role, start.elapsed(), reason))?;
+            c.replace_participant(role, p);
+            tracing::info!(%role, after_s = start.elapsed().as_secs_f64(), "node re-attached");
+        }
+        let restored = c.reconfigure().and_then(|()| load_checkpoint(c, &dir));
+        match restored {
+            Ok(meta) => {
+                let max_vm = out.max_vm;
+                *out = Outputs::resume(&dir, c.probe_names(), &meta, opts.vtk)?;
+                out.max_vm = max_vm;
+                let eps = 1e-9 * opts.output_interval;
+                rows.retain(|(tr, _)| *tr <= meta.coupler.t + eps);
+                tracing::warn!(
+                    from_window = window,
+                    from_t = t,
+                    to_window = meta.coupler.window,
+                    to_t = meta.coupler.t,
+                    "rolled back to the last checkpoint; going on"
+                );
+                return Ok(meta);
+            }
+            Err(e) => match e.lost_role() {
+                Some(other) => pending.push(other),
+                None => return Err(e),
+            },
+        }
+    }
+    Err(fail(
+        role,
+        start.elapsed(),
+        "nodes kept getting lost while restoring the checkpoint".into(),
+    ))
 }
 
 fn participant_err(

@@ -57,6 +57,15 @@ pub enum CouplingError {
         window: u64,
         t: f64,
     },
+    #[error("the {role} node was lost at window {window} (t = {t:.6} s) and was not re-attached after {waited_s:.1} s: {reason} (lost: {cause})")]
+    NotReattached {
+        role: &'static str,
+        window: u64,
+        t: f64,
+        waited_s: f64,
+        reason: String,
+        cause: String,
+    },
     #[error("the scene has neither a fluid nor a structure")]
     Empty,
     #[error("writing output: {0}")]
@@ -147,6 +156,30 @@ pub struct Coupling {
     pub total_iterations: u64,
     pub max_iterations_seen: u32,
     pub unconverged_windows: u64,
+    /// The scene text and thread count sent at `configure` (kept to
+    /// configure re-attached nodes the same way).
+    scene: String,
+    threads: u32,
+}
+
+impl CouplingError {
+    /// The role of a node that is gone (its call failed with
+    /// [`proto::ErrorKind::Unavailable`]: liveliness lost, nothing serving),
+    /// as opposed to one that answered with an error or timed out (hung).
+    pub fn lost_role(&self) -> Option<Role> {
+        match self {
+            CouplingError::Participant { role, source, .. }
+                if source.kind == proto::ErrorKind::Unavailable =>
+            {
+                match *role {
+                    "fluid" => Some(Role::Fluid),
+                    "structure" => Some(Role::Structure),
+                    _ => None,
+                }
+            }
+            _ => None,
+        }
+    }
 }
 
 fn configure(
@@ -155,13 +188,34 @@ fn configure(
     scene: &str,
     threads: u32,
 ) -> Result<Side, CouplingError> {
+    let reply = configure_reply(&mut *p, role, scene, threads, 0, 0.0)?;
+    let n = reply.probes.len();
+    Ok(Side {
+        p,
+        role,
+        probes: vec![f64::NAN; n],
+        dt_next: reply.dt_max,
+        reply,
+        stats: Vec::new(),
+    })
+}
+
+/// `hello` (version check) and `configure`, with the reply checked.
+fn configure_reply(
+    p: &mut dyn Participant,
+    role: Role,
+    scene: &str,
+    threads: u32,
+    window: u64,
+    t: f64,
+) -> Result<ConfigureReply, CouplingError> {
     let hello = p.hello();
     if hello.version != PROTOCOL_VERSION {
         return Err(CouplingError::Participant {
             role: role.as_str(),
             verb: "hello",
-            window: 0,
-            t: 0.0,
+            window,
+            t,
             source: ParticipantError::protocol(format!(
                 "protocol version {} (coupler speaks {PROTOCOL_VERSION})",
                 hello.version
@@ -177,15 +231,15 @@ fn configure(
         .map_err(|source| CouplingError::Participant {
             role: role.as_str(),
             verb: "configure",
-            window: 0,
-            t: 0.0,
+            window,
+            t,
             source,
         })?;
     let m = &reply.mesh;
     if m.normals.len() != m.points.len() || m.areas.len() != m.points.len() {
         return Err(CouplingError::Reply {
             role: role.as_str(),
-            window: 0,
+            window,
             message: format!(
                 "interface mesh has {} points, {} normals, {} areas",
                 m.points.len(),
@@ -194,15 +248,7 @@ fn configure(
             ),
         });
     }
-    let n = reply.probes.len();
-    Ok(Side {
-        p,
-        role,
-        probes: vec![f64::NAN; n],
-        dt_next: reply.dt_max,
-        reply,
-        stats: Vec::new(),
-    })
+    Ok(reply)
 }
 
 /// Typical spacing of a point set: the median nearest-neighbour distance.
@@ -306,7 +352,51 @@ impl Coupling {
             total_iterations: 0,
             max_iterations_seen: 0,
             unconverged_windows: 0,
+            scene: scene.to_string(),
+            threads,
         })
+    }
+
+    /// Put `p` in place of the participant of `role` (a re-attached node);
+    /// it is configured by the next [`Coupling::reconfigure`].
+    pub fn replace_participant(&mut self, role: Role, p: Box<dyn Participant>) {
+        let side = match role {
+            Role::Fluid => self.fluid.as_mut(),
+            Role::Structure => self.structure.as_mut(),
+        };
+        if let Some(side) = side {
+            side.p = p;
+        }
+    }
+
+    /// Configure every participant again with the scene of [`Coupling::new`]
+    /// (before restoring a checkpoint into them). Their interface meshes and
+    /// probes must be what they were.
+    pub fn reconfigure(&mut self) -> Result<(), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        for side in [self.fluid.as_mut(), self.structure.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            let role = side.role;
+            let reply = configure_reply(&mut *side.p, role, &self.scene, self.threads, window, t)?;
+            let old = &side.reply;
+            if reply.mesh.len() != old.mesh.len() || reply.probes != old.probes {
+                return Err(CouplingError::Reply {
+                    role: role.as_str(),
+                    window,
+                    message: format!(
+                        "re-attached node reports {} interface points and probes {:?}, the run had {} and {:?}",
+                        reply.mesh.len(),
+                        reply.probes,
+                        old.mesh.len(),
+                        old.probes
+                    ),
+                });
+            }
+            side.reply = reply;
+        }
+        Ok(())
     }
 
     pub fn time(&self) -> f64 {

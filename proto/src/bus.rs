@@ -224,19 +224,32 @@ fn endpoint_list(endpoints: &[String]) -> Result<String, BusError> {
 pub struct Bus {
     session: Session,
     run: String,
+    /// The session is a Zenoh client (it talks through a router only).
+    client: bool,
 }
 
 impl Bus {
     /// Open a session as `cfg` says.
     pub fn open(cfg: &BusConfig) -> Result<Bus, BusError> {
         let zc = cfg.to_zenoh_config()?;
+        let client = zc
+            .get_json("mode")
+            .map(|m| m.contains("client"))
+            .unwrap_or(false);
         let session = zenoh::open(zc)
             .wait()
             .map_err(|e| BusError::Open(e.to_string()))?;
         Ok(Bus {
             session,
             run: cfg.run.clone(),
+            client,
         })
+    }
+
+    /// A client session with no router connected: the router is gone (or
+    /// not reached yet). Always false for peer sessions.
+    pub fn router_lost(&self) -> bool {
+        self.client && self.session.info().routers_zid().wait().next().is_none()
     }
 
     /// The run id.
@@ -466,6 +479,66 @@ impl Bus {
         drop(queryables);
         tracing::info!(run = %self.run, %role, ?end, "stopped serving");
         end
+    }
+}
+
+/// A Zenoh router inside this process: what `zenohd` does for a run, with
+/// no plugins (`coupler router`). Clients (`deploy/zenoh/client.json5`)
+/// connect to it; it closes when dropped.
+pub struct Router {
+    session: Session,
+}
+
+impl Router {
+    /// Open a router. With `zenoh_config` (e.g. `deploy/zenoh/router.json5`)
+    /// the file is the base; without it: multicast scouting off, no
+    /// plugins. The mode is always `router`; non-empty `listen` replaces the
+    /// file's listen endpoints (one is required without a file).
+    pub fn open(
+        zenoh_config: Option<&std::path::Path>,
+        listen: &[String],
+    ) -> Result<Router, BusError> {
+        let set = |c: &mut zenoh::Config, key: &str, value: &str| {
+            c.insert_json5(key, value)
+                .map_err(|e| BusError::Config(format!("{key} = {value}: {e}")))
+        };
+        let mut c = match zenoh_config {
+            Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+                BusError::Config(format!("zenoh config file {}: {e}", path.display()))
+            })?,
+            None => {
+                if listen.is_empty() {
+                    return Err(BusError::Config(
+                        "a router needs a listen endpoint or a zenoh config file".into(),
+                    ));
+                }
+                let mut c = zenoh::Config::default();
+                set(&mut c, "scouting/multicast/enabled", "false")?;
+                set(&mut c, "plugins_loading/enabled", "false")?;
+                c
+            }
+        };
+        set(&mut c, "mode", "\"router\"")?;
+        if !listen.is_empty() {
+            set(&mut c, "listen/endpoints", &endpoint_list(listen)?)?;
+        }
+        let session = zenoh::open(c)
+            .wait()
+            .map_err(|e| BusError::Open(e.to_string()))?;
+        Ok(Router { session })
+    }
+
+    /// The router's Zenoh id.
+    pub fn zid(&self) -> String {
+        self.session.zid().to_string()
+    }
+
+    /// Close the router: every client loses its connection.
+    pub fn close(self) -> Result<(), BusError> {
+        self.session
+            .close()
+            .wait()
+            .map_err(|e| BusError::Open(format!("closing the router: {e}")))
     }
 }
 
@@ -835,11 +908,16 @@ impl RemoteParticipant {
     }
 
     fn lost_error(&self, verb: Verb) -> ParticipantError {
+        let router = if self.bus.router_lost() {
+            "; this client session has lost its connection to the Zenoh router"
+        } else {
+            ""
+        };
         self.error(
             ErrorKind::Unavailable,
             verb,
             format!(
-                "the node is gone (its liveliness token {} dropped)",
+                "the node is gone (its liveliness token {} dropped{router})",
                 alive_key(&self.bus.run, self.role)
             ),
         )
