@@ -469,17 +469,17 @@ fn recover(
         ));
     }
     let start = Instant::now();
-    let mut pending = vec![role];
+    let mut pending = vec![(role, cause.clone())];
     // Each pass re-attaches at least one more lost node; two nodes → at
     // most three passes (the last one succeeds or fails for another reason).
     for _ in 0..3 {
-        for role in pending.drain(..) {
+        for (role, error) in pending.drain(..) {
             tracing::warn!(
                 %role,
                 window,
                 t,
                 timeout_s = r.timeout().as_secs_f64(),
-                error = %cause,
+                %error,
                 "node lost; waiting for it to re-attach"
             );
             let p = r
@@ -506,7 +506,7 @@ fn recover(
                 return Ok(meta);
             }
             Err(e) => match e.lost_role() {
-                Some(other) => pending.push(other),
+                Some(other) => pending.push((other, e.to_string())),
                 None => return Err(e),
             },
         }

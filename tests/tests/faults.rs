@@ -80,8 +80,7 @@ fn wait_for_checkpoint(out: &Path, rows: usize, coupler: &mut Child, what: &str)
         if out.join("checkpoint").exists() && n > rows {
             return;
         }
-        if start.elapsed() > Duration::from_secs(120) || matches!(coupler.try_wait(), Ok(Some(_)))
-        {
+        if start.elapsed() > Duration::from_secs(120) || matches!(coupler.try_wait(), Ok(Some(_))) {
             panic!(
                 "{what}: no checkpoint and {rows} rows\n{}",
                 read(&out.join("coupler.log"))
@@ -158,7 +157,12 @@ fn hung_node_stops_the_coupler_within_the_request_timeout() {
         .args(["--set", "coupling.request_timeout=3"]);
     let mut c = spawn(&mut coupler, &out.join("coupler.log"));
     let mut nodes = Kill(vec![
-        node("fluid-node", &run, &["--connect", &ep], &out.join("fluid.log")),
+        node(
+            "fluid-node",
+            &run,
+            &["--connect", &ep],
+            &out.join("fluid.log"),
+        ),
         node(
             "structure-node",
             &run,
@@ -265,9 +269,7 @@ fn killed_structure_node_restarted_by_hand_is_reattached_bit_for_bit() {
     let _ = nodes.0[1].wait();
     let killed = Instant::now();
     std::thread::sleep(Duration::from_millis(500));
-    nodes
-        .0
-        .push(node("structure-node", &run, &s_args, &s_log));
+    nodes.0.push(node("structure-node", &run, &s_args, &s_log));
     let st = wait_exit(&mut c, Duration::from_secs(120));
     let log = read(&out.join("coupler.log"));
     assert!(st.is_some_and(|s| s.success()), "coupler failed\n{log}");
@@ -382,10 +384,18 @@ fn router_restarted_mid_run() {
         let _ = procs.0[0].kill();
         let _ = procs.0[0].wait();
         let killed = Instant::now();
-        std::thread::sleep(Duration::from_secs(1));
+        // Restart the router 1 s later (noting when the coupler exits if it
+        // does meanwhile).
+        let mut exited = None;
+        while killed.elapsed() < Duration::from_secs(1) {
+            if exited.is_none() && matches!(c.try_wait(), Ok(Some(_))) {
+                exited = Some(killed.elapsed());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
         procs.0[0] = router(&r_log);
         let st = wait_exit(&mut c, Duration::from_secs(120));
-        let took = killed.elapsed();
+        let took = exited.unwrap_or_else(|| killed.elapsed());
         let log = read(&out.join("coupler.log"));
         let st = st.unwrap_or_else(|| panic!("coupler hung after the router restart\n{log}"));
         if reattach {
@@ -416,4 +426,107 @@ fn router_restarted_mid_run() {
             assert!(want_p.starts_with(&got), "rows differ from the reference");
         }
     }
+}
+
+/// Start coupler (attach mode, `sets`) and both nodes; wait for `rows`
+/// probe rows (and a checkpoint if `checkpoint`); kill the structure node
+/// and do not restart it. Returns the coupler's exit status, the time from
+/// the kill to its exit, and the output directory.
+fn kill_structure_for_good(
+    tag: &str,
+    sets: &[&str],
+    rows: usize,
+    checkpoint: bool,
+) -> (Option<ExitStatus>, Duration, PathBuf) {
+    let out = scratch(tag);
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let run = format!("{tag}-{}-{port}", std::process::id());
+    let mut coupler = Command::new(bin("coupler"));
+    coupler
+        .arg("run")
+        .arg(scene(WALL))
+        .arg("--out")
+        .arg(&out)
+        .args(["--attach", "--listen", &ep, "--run-id", &run])
+        .args(sets);
+    let mut c = spawn(&mut coupler, &out.join("coupler.log"));
+    let args = ["--connect", ep.as_str()];
+    let mut nodes = Kill(vec![
+        node("fluid-node", &run, &args, &out.join("fluid.log")),
+        node("structure-node", &run, &args, &out.join("structure.log")),
+    ]);
+    if checkpoint {
+        wait_for_checkpoint(&out, rows, &mut c, tag);
+    } else {
+        let start = Instant::now();
+        while read(&out.join("probes.csv")).lines().count() <= rows {
+            assert!(start.elapsed() < Duration::from_secs(120), "{tag}: no rows");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert!(
+            !out.join("checkpoint").exists(),
+            "{tag}: checkpoint too early"
+        );
+    }
+    let _ = nodes.0[1].kill();
+    let _ = nodes.0[1].wait();
+    let killed = Instant::now();
+    let st = wait_exit(&mut c, Duration::from_secs(60));
+    (st, killed.elapsed(), out)
+}
+
+/// Re-attaching on, but the killed node never comes back: the coupler
+/// waits `coupling.reattach_timeout` (2 s), then stops with exit code 3 and
+/// an error naming the node, the window and how long it waited. Killed
+/// before the first checkpoint, it stops at once: there is nothing to roll
+/// back to. Either way every row written is kept.
+#[test]
+fn lost_node_that_does_not_come_back_stops_the_coupler() {
+    let sets = [
+        "--set",
+        "run.end_time=100",
+        "--set",
+        "run.vtk=false",
+        "--set",
+        "coupling.checkpoint_interval=100",
+        "--set",
+        "coupling.reattach_timeout=2",
+    ];
+    let (st, took, out) = kill_structure_for_good("gone", &sets, 12, true);
+    let log = read(&out.join("coupler.log"));
+    eprintln!("node gone for good (re-attach 2 s): coupler exited {took:?} after the kill");
+    assert_eq!(st.and_then(|s| s.code()), Some(3), "{log}");
+    assert!(
+        took >= Duration::from_secs(2) && took < Duration::from_secs(12),
+        "took {took:?}"
+    );
+    assert!(
+        log.contains("the structure node was lost at window")
+            && log.contains("was not re-attached after 2.")
+            && log.contains("no structure node alive"),
+        "{log}"
+    );
+    assert_eq!(summary(&out)["status"], "error");
+    assert!(
+        read(&out.join("probes.csv")).lines().count() > 12,
+        "rows lost"
+    );
+
+    let mut early = sets;
+    early[5] = "coupling.checkpoint_interval=100000";
+    let (st, took, out) = kill_structure_for_good("gone-early", &early, 2, false);
+    let log = read(&out.join("coupler.log"));
+    eprintln!("node gone before any checkpoint: coupler exited {took:?} after the kill");
+    assert_eq!(st.and_then(|s| s.code()), Some(3), "{log}");
+    assert!(took < Duration::from_secs(10), "took {took:?}");
+    assert!(
+        log.contains("the structure node was lost at window")
+            && log.contains("no restart checkpoint"),
+        "{log}"
+    );
+    assert!(
+        read(&out.join("probes.csv")).lines().count() > 2,
+        "rows lost"
+    );
 }
