@@ -385,14 +385,35 @@ impl Reattach for BusReattach {
 
     fn reattach(&mut self, role: Role) -> std::result::Result<Box<dyn Participant>, String> {
         if let Some(s) = &self.spawn {
-            if let Some(i) = self.children.0.iter().position(|(r, _)| *r == role) {
-                let (_, mut old) = self.children.0.remove(i);
-                let _ = old.kill();
-                let status = old.wait().map(|s| s.to_string()).unwrap_or_default();
+            // Our child: start it again if its process ended (a node still
+            // running lost only its connection, e.g. to a router, and comes
+            // back by itself).
+            let i = self.children.0.iter().position(|(r, _)| *r == role);
+            let ended = match i {
+                Some(i) => {
+                    let child = &mut self.children.0[i].1;
+                    let deadline = Instant::now() + Duration::from_secs(1);
+                    loop {
+                        match child.try_wait() {
+                            Ok(Some(status)) => break Some(status.to_string()),
+                            Ok(None) if Instant::now() < deadline => {
+                                std::thread::sleep(Duration::from_millis(20))
+                            }
+                            Ok(None) => break None,
+                            Err(e) => break Some(e.to_string()),
+                        }
+                    }
+                }
+                None => Some("not started".into()),
+            };
+            if let Some(status) = ended {
                 tracing::warn!(%role, %status, "the node process ended; starting it again");
+                if let Some(i) = i {
+                    self.children.0.remove(i);
+                }
+                let child = spawn_node(role, s, true).map_err(|e| format!("{e:#}"))?;
+                self.children.0.push((role, child));
             }
-            let child = spawn_node(role, s, true).map_err(|e| format!("{e:#}"))?;
-            self.children.0.push((role, child));
         }
         let mut t = self.timeouts;
         t.connect = self.wait;

@@ -908,7 +908,15 @@ impl RemoteParticipant {
     }
 
     fn lost_error(&self, verb: Verb) -> ParticipantError {
-        let router = if self.bus.router_lost() {
+        // A client sees the tokens drop as its router link closes; the link
+        // may still be listed for a moment.
+        let deadline = Instant::now() + Duration::from_millis(500);
+        let mut router_lost = self.bus.router_lost();
+        while self.bus.client && !router_lost && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+            router_lost = self.bus.router_lost();
+        }
+        let router = if router_lost {
             "; this client session has lost its connection to the Zenoh router"
         } else {
             ""
