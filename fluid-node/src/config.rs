@@ -127,9 +127,19 @@ pub enum Preconditioner {
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PpeSpec {
-    /// Blending γ of the mixed source term, eq. 6 (default 0.01).
+    /// Blending γ of the mixed source term, eq. 6 (default 0.01), at the
+    /// step `gamma_reference_dt`.
     #[serde(default = "d_gamma")]
     pub gamma: f64,
+    /// Step (s) at which `gamma` applies (default 1e-4, the paper's step).
+    /// At another step Δt the blend is γ (Δt/Δt_ref)², at most `gamma_max`,
+    /// so the density term's stiffness γρ/Δt² stays that of the paper's
+    /// run when the Courant number picks longer steps. 0 = γ at every step.
+    #[serde(default = "d_gamma_dt")]
+    pub gamma_reference_dt: f64,
+    /// Upper bound of the scaled blend (default 0.2).
+    #[serde(default = "d_gamma_max")]
+    pub gamma_max: f64,
     /// Relative residual |r|/|b| at which CG stops (default 1e-6).
     #[serde(default = "d_tol")]
     pub tolerance: f64,
@@ -143,6 +153,12 @@ pub struct PpeSpec {
 
 fn d_gamma() -> f64 {
     0.01
+}
+fn d_gamma_dt() -> f64 {
+    1e-4
+}
+fn d_gamma_max() -> f64 {
+    0.2
 }
 fn d_tol() -> f64 {
     1e-6
@@ -158,6 +174,8 @@ impl Default for PpeSpec {
     fn default() -> Self {
         Self {
             gamma: d_gamma(),
+            gamma_reference_dt: d_gamma_dt(),
+            gamma_max: d_gamma_max(),
             tolerance: d_tol(),
             max_iterations: d_maxit(),
             preconditioner: d_pre(),
@@ -176,6 +194,15 @@ pub struct SurfaceSpec {
     /// Asymmetry threshold α relative to |F|₀ of a flat surface (default 0.9; 0 disables).
     #[serde(default = "d_alpha")]
     pub alpha: f64,
+    /// The asymmetry test applies only below this × n0 (default 0.97, Zhang
+    /// & Wan): a compressed particle is inside the water however lopsided
+    /// its neighbourhood, and a cluster held at P = 0 would keep collapsing.
+    #[serde(default = "d_beta_upper")]
+    pub beta_upper: f64,
+}
+
+fn d_beta_upper() -> f64 {
+    0.97
 }
 
 fn d_beta() -> f64 {
@@ -190,6 +217,7 @@ impl Default for SurfaceSpec {
         Self {
             beta: d_beta(),
             alpha: d_alpha(),
+            beta_upper: d_beta_upper(),
         }
     }
 }
@@ -229,10 +257,19 @@ pub struct StabilizationSpec {
     /// Pressure gradient form, "min" (default) or "sum".
     #[serde(default = "d_grad")]
     pub gradient: GradientForm,
+    /// Corrective matrix on the pressure gradient: ∇P_i = A_i⁻¹ (1/n0)
+    /// Σ (P_j − P̂_i) r_ij w / |r_ij|², A_i = (1/n0) Σ w r̂⊗r̂, exact for
+    /// linear fields also where the support is truncated (free surface,
+    /// splashes); falls back to eq. 2 where A_i is near singular.
+    #[serde(default = "d_false")]
+    pub gradient_correction: bool,
 }
 
 fn d_true() -> bool {
     true
+}
+fn d_false() -> bool {
+    false
 }
 fn d_coll_dist() -> f64 {
     0.5
@@ -256,6 +293,7 @@ impl Default for StabilizationSpec {
             wall_collision_distance: d_wall_coll(),
             collision_restitution: d_coll_e(),
             gradient: d_grad(),
+            gradient_correction: false,
         }
     }
 }
@@ -403,6 +441,15 @@ impl FluidSection {
         if !(p.gamma.is_finite() && (0.0..=1.0).contains(&p.gamma)) {
             return Err(doc.invalid("fluid.ppe.gamma", "must be in [0, 1]"));
         }
+        if !(p.gamma_reference_dt.is_finite() && p.gamma_reference_dt >= 0.0) {
+            return Err(doc.invalid(
+                "fluid.ppe.gamma_reference_dt",
+                "must be ≥ 0 s (0 = the same γ at every step)",
+            ));
+        }
+        if !(p.gamma_max.is_finite() && (0.0..=1.0).contains(&p.gamma_max)) {
+            return Err(doc.invalid("fluid.ppe.gamma_max", "must be in [0, 1]"));
+        }
         if !(p.tolerance.is_finite() && p.tolerance > 0.0 && p.tolerance < 1.0) {
             return Err(doc.invalid("fluid.ppe.tolerance", "must be in (0, 1)"));
         }
@@ -415,6 +462,12 @@ impl FluidSection {
         }
         if !(s.alpha.is_finite() && s.alpha >= 0.0) {
             return Err(doc.invalid("fluid.surface.alpha", "must be ≥ 0"));
+        }
+        if !(s.beta_upper.is_finite() && s.beta_upper >= s.beta) {
+            return Err(doc.invalid(
+                "fluid.surface.beta_upper",
+                "must be ≥ fluid.surface.beta (the asymmetry test applies between the two)",
+            ));
         }
         let st = &self.stabilization;
         if !(st.collision_distance.is_finite()

@@ -24,7 +24,7 @@ use crate::config::{gravity, Face, FluidSection, GradientForm};
 use crate::geometry::{generate, Kind, NONE};
 use crate::kernel::{reference, Reference};
 use crate::neighbors::{CellGrid, Neighbors, CHUNK};
-use crate::ppe::{pcg_jacobi, CgWork, ChunkCsr, Matrix};
+use crate::ppe::{pcg, CgWork, ChunkCsr, Matrix, Preconditioner};
 use crate::probes::{FluidProbe, ProbeSet};
 use crate::FluidError;
 use rayon::prelude::*;
@@ -76,9 +76,13 @@ pub struct Params {
     /// Laplacian radius constants.
     pub rl: Reference,
     pub gamma: f64,
+    pub gamma_ref_dt: f64,
+    pub gamma_max: f64,
     pub tol: f64,
     pub max_iter: u32,
+    pub preconditioner: Preconditioner,
     pub beta: f64,
+    pub beta_upper: f64,
     pub alpha: f64,
     pub clamp: bool,
     pub collision: bool,
@@ -86,6 +90,7 @@ pub struct Params {
     pub wall_coll_dist: f64,
     pub coll_e: f64,
     pub gradient: GradientForm,
+    pub gradient_correction: bool,
     pub reorder: u32,
     /// Tank inner box.
     pub lo: [f64; 3],
@@ -95,6 +100,18 @@ pub struct Params {
     /// Interface normal (into the fluid).
     pub normal: [f64; 3],
     pub n_interface: usize,
+}
+
+impl Params {
+    /// The blend γ of eq. 6 at step `dt` (see `fluid.ppe.gamma_reference_dt`).
+    pub fn gamma_at(&self, dt: f64) -> f64 {
+        if self.gamma_ref_dt > 0.0 {
+            let r = dt / self.gamma_ref_dt;
+            (self.gamma * r * r).min(self.gamma_max.max(self.gamma))
+        } else {
+            self.gamma
+        }
+    }
 }
 
 /// Statistics of one step.
@@ -214,9 +231,13 @@ impl Fluid {
             rn: reference(dim, l0, f.kernel.re_density * l0),
             rl: reference(dim, l0, f.kernel.re_laplacian * l0),
             gamma: f.ppe.gamma,
+            gamma_ref_dt: f.ppe.gamma_reference_dt,
+            gamma_max: f.ppe.gamma_max,
             tol: f.ppe.tolerance,
             max_iter: f.ppe.max_iterations,
+            preconditioner: f.ppe.preconditioner,
             beta: f.surface.beta,
+            beta_upper: f.surface.beta_upper,
             alpha: f.surface.alpha,
             clamp: f.stabilization.clamp_negative_pressure,
             collision: f.stabilization.collision,
@@ -224,6 +245,7 @@ impl Fluid {
             wall_coll_dist: f.stabilization.wall_collision_distance * l0,
             coll_e: f.stabilization.collision_restitution,
             gradient: f.stabilization.gradient,
+            gradient_correction: f.stabilization.gradient_correction,
             reorder: f.reorder_interval,
             lo,
             hi,
@@ -537,8 +559,9 @@ impl Fluid {
         let tiny = 1e-12 * p.l0 * p.l0;
         let f_lim = p.alpha * p.rn.f0;
         let use_f = p.alpha > 0.0;
-        let src_div = (1.0 - p.gamma) * p.rho / dt * df / n0;
-        let src_n = p.gamma * p.rho / (dt * dt) / n0;
+        let gamma = p.gamma_at(dt);
+        let src_div = (1.0 - gamma) * p.rho / dt * df / n0;
+        let src_n = gamma * p.rho / (dt * dt) / n0;
         sc.surface.resize(n, 0);
         sc.rhs.resize(n, 0.0);
         let pstar = &sc.pstar;
@@ -584,7 +607,7 @@ impl Fluid {
                 let is_surf = if is_wall {
                     !wet || nd < p.beta * n0
                 } else {
-                    nd < p.beta * n0 || (use_f && fmag > f_lim)
+                    nd < p.beta * n0 || (use_f && nd < p.beta_upper * n0 && fmag > f_lim)
                 };
                 *surf = is_surf as u8;
                 *rhs = src_div * div - src_n * (nd - n0);
@@ -683,7 +706,15 @@ impl Fluid {
         }
         st.time_assemble = t2.elapsed().as_secs_f64();
         let t3 = Instant::now();
-        let res = pcg_jacobi(&sc.mat, &sc.b, &mut sc.x, p.tol, p.max_iter, &mut sc.cg);
+        let res = pcg(
+            &sc.mat,
+            &sc.b,
+            &mut sc.x,
+            p.tol,
+            p.max_iter,
+            p.preconditioner,
+            &mut sc.cg,
+        );
         st.ppe_iterations = res.iterations;
         st.ppe_residual = res.relative_residual;
         st.ppe_converged = res.converged;
@@ -725,6 +756,7 @@ impl Fluid {
         let kind = &state.kind;
         let gcoef = df / n0;
         let min_form = p.gradient == GradientForm::Min;
+        let corrected = p.gradient_correction;
         let k_dt = dt / p.rho;
         sc.pos_new
             .par_iter_mut()
@@ -752,6 +784,8 @@ impl Fluid {
                     -pres[i]
                 };
                 let mut g = [0.0; 3];
+                // n0 × the moment matrix A = (1/n0) Σ w r̂⊗r̂ (A = I/d on a full support).
+                let mut m = [[0.0; 3]; 3];
                 for &j in nb {
                     let j = j as usize;
                     let d = sub(&pstar[j], &pi);
@@ -762,10 +796,22 @@ impl Fluid {
                         g[0] += d[0] * k;
                         g[1] += d[1] * k;
                         g[2] += d[2] * k;
+                        if corrected {
+                            let kw = w / r2;
+                            for (a, row) in m.iter_mut().enumerate().take(dim) {
+                                for (b, e) in row.iter_mut().enumerate().take(dim) {
+                                    *e += kw * d[a] * d[b];
+                                }
+                            }
+                        }
                     }
                 }
+                match corrected.then(|| corrected_gradient(&m, &g, dim, n0)).flatten() {
+                    Some(gc) => g = gc,
+                    None => g.iter_mut().for_each(|ga| *ga *= gcoef),
+                }
                 for a in 0..3 {
-                    let dv = -k_dt * gcoef * g[a];
+                    let dv = -k_dt * g[a];
                     vn[a] = vstar[i][a] + dv;
                     pn[a] = pi[a] + dt * dv;
                 }
@@ -1017,6 +1063,51 @@ impl Fluid {
             steps += 1;
         }
         Ok(steps)
+    }
+}
+
+/// The corrected gradient A⁻¹ (1/n0) Σ (P_j − P̂_i) r_ij w / |r_ij|² with
+/// A = (1/n0) Σ w r̂⊗r̂; `m` holds n0 A and `g` the raw sum. Scaled by d so
+/// that a full support gives A d = I and eq. 2 exactly. None when det(A d)
+/// is below 1/2^d (a splash or a sparse neighbourhood): the caller then
+/// uses eq. 2's d/n0.
+fn corrected_gradient(m: &[[f64; 3]; 3], g: &[f64; 3], dim: usize, n0: f64) -> Option<[f64; 3]> {
+    let s = dim as f64 / n0;
+    if dim == 2 {
+        let (a, b, c, d) = (m[0][0] * s, m[0][1] * s, m[1][0] * s, m[1][1] * s);
+        let det = a * d - b * c;
+        if !(det > 0.25) {
+            return None;
+        }
+        let (x, y) = (g[0] * s, g[1] * s);
+        Some([(d * x - b * y) / det, (a * y - c * x) / det, 0.0])
+    } else {
+        let a: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| m[i][j] * s));
+        let cof = [
+            [
+                a[1][1] * a[2][2] - a[1][2] * a[2][1],
+                a[0][2] * a[2][1] - a[0][1] * a[2][2],
+                a[0][1] * a[1][2] - a[0][2] * a[1][1],
+            ],
+            [
+                a[1][2] * a[2][0] - a[1][0] * a[2][2],
+                a[0][0] * a[2][2] - a[0][2] * a[2][0],
+                a[0][2] * a[1][0] - a[0][0] * a[1][2],
+            ],
+            [
+                a[1][0] * a[2][1] - a[1][1] * a[2][0],
+                a[0][1] * a[2][0] - a[0][0] * a[2][1],
+                a[0][0] * a[1][1] - a[0][1] * a[1][0],
+            ],
+        ];
+        let det = a[0][0] * cof[0][0] + a[0][1] * cof[1][0] + a[0][2] * cof[2][0];
+        if !(det > 0.125) {
+            return None;
+        }
+        let x = [g[0] * s, g[1] * s, g[2] * s];
+        Some(std::array::from_fn(|i| {
+            (cof[i][0] * x[0] + cof[i][1] * x[1] + cof[i][2] * x[2]) / det
+        }))
     }
 }
 

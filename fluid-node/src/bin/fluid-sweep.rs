@@ -112,25 +112,30 @@ fn main() -> Result<()> {
     println!("threads {}", rayon::current_num_threads());
     match study.as_str() {
         "dam-break-2d" => {
-            if resolutions.iter().any(|&n| n == 0) {
+            if resolutions.contains(&0) {
                 bail!("--resolutions: particles across the column must be positive");
             }
-            if !(dt_max > 0.0) {
+            if !positive(dt_max) {
                 bail!("--dt-max must be positive");
             }
             sweep_2d(&out, &resolutions, &policies, dt_max, &sets)
         }
         "dam-break-3d" => {
-            if spacings.iter().any(|&h| !(h > 0.0)) {
+            if spacings.iter().any(|&h| !positive(h)) {
                 bail!("--spacings must be positive");
             }
-            if !(end > 0.0) {
+            if !positive(end) {
                 bail!("--end must be positive");
             }
             sweep_3d(&out, &scene, &spacings, end, &sets)
         }
         other => bail!("unknown study `{other}`\n{USAGE}"),
     }
+}
+
+/// x > 0 (false for NaN).
+fn positive(x: f64) -> bool {
+    x > 0.0
 }
 
 fn num(s: &str, what: &str) -> Result<f64> {
@@ -296,7 +301,8 @@ fn sweep_2d(
             sets.extend_from_slice(extra);
             let doc = SceneDoc::from_text("dam-break-2d (fluid-sweep)", DAM_2D, &sets)?;
             let (_, mut fluid) = build(&doc)?;
-            let front = column(&fluid.probe_columns(), "front")?;
+            let cols = fluid.probe_columns();
+            let front = column(&cols, "front")?;
             let particles = fluid.count(Kind::Fluid);
             println!(
                 "2D: N = {n} ({particles} fluid particles), {} ...",
@@ -313,6 +319,14 @@ fn sweep_2d(
                     st.wall_s, st.steps, z[0], z[1], z[2]
                 ),
                 Err((w, e)) => println!("   failed after {w:.1} s: {e}"),
+            }
+            if let Ok((st, _)) = &result {
+                let tag = match policy {
+                    Policy::Fixed => "fixed".to_string(),
+                    Policy::Courant(c) => format!("c{c}"),
+                };
+                let file = format!("fluid-dam-break-2d-{tag}-n{n}-probes.csv");
+                write_history(&out.join(file), &cols, &st.history)?;
             }
             rows.push(Row2d {
                 n,
@@ -567,6 +581,10 @@ fn sweep_3d(out: &Path, scene: &Path, spacings: &[f64], end: f64, extra: &[Strin
             ),
             Err((w, e)) => println!("   failed after {w:.1} s: {e}"),
         }
+        if let Ok((st, _)) = &result {
+            let file = format!("fluid-dam-break-3d-h{h}-probes.csv");
+            write_history(&out.join(file), &cols, &st.history)?;
+        }
         rows.push(Row3d {
             h,
             particles,
@@ -612,6 +630,13 @@ fn write_3d(out: &Path, rows: &[Row3d], end: f64) -> Result<()> {
     md.push_str("| spacing m | fluid / total particles | Δt policy | wall s | steps | mean PPE it. | P: impact s | P: peak s | P: peak Pa | P: error | P_filtered: peak s | P_filtered: peak Pa | P_filtered: error |\n");
     md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     let f = |p: &Peak, i: usize| p.map_or(f64::NAN, |p| [p.0, p.1, p.2][i]);
+    // A peak at the end of the 0.1 s window is not a local maximum: the
+    // pressure was still rising (marked †).
+    let edge = |p: &Peak| match p {
+        Some((t0, tp, _)) if tp - t0 > 0.099 => format!("{tp:.4} †"),
+        Some((_, tp, _)) => format!("{tp:.4}"),
+        None => "none".into(),
+    };
     for r in rows {
         match &r.result {
             Ok((st, pk)) => {
@@ -638,7 +663,7 @@ fn write_3d(out: &Path, rows: &[Row3d], end: f64) -> Result<()> {
                 );
                 let _ = writeln!(
                     md,
-                    "| {} | {} / {} | {} | {:.1} | {} | {:.1} | {:.4} | {:.4} | {:.0} | {:.1} % | {:.4} | {:.0} | {:.1} % |",
+                    "| {} | {} / {} | {} | {:.1} | {} | {:.1} | {:.4} | {} | {:.0} | {:.1} % | {} | {:.0} | {:.1} % |",
                     r.h,
                     r.particles.0,
                     r.particles.1,
@@ -647,10 +672,10 @@ fn write_3d(out: &Path, rows: &[Row3d], end: f64) -> Result<()> {
                     st.steps,
                     st.mean_ppe_iterations,
                     f(&pk[0], 0),
-                    f(&pk[0], 1),
+                    edge(&pk[0]),
                     f(&pk[0], 2),
                     100.0 * e0,
-                    f(&pk[1], 1),
+                    edge(&pk[1]),
                     f(&pk[1], 2),
                     100.0 * e1
                 );
@@ -674,7 +699,7 @@ fn write_3d(out: &Path, rows: &[Row3d], end: f64) -> Result<()> {
             }
         }
     }
-    md.push('\n');
+    md.push_str("\n† the largest value lies at the end of the 0.1 s window after the impact: the pressure was still rising there, so this \"first peak\" is not a local maximum.\n\n");
     for (k, r) in rich.iter().enumerate() {
         let line = match r {
             None => format!(
@@ -719,6 +744,19 @@ fn write_3d(out: &Path, rows: &[Row3d], end: f64) -> Result<()> {
 }
 
 // -------------------------------------------------------------- output ----
+
+/// The probe values after every step of one run: `t` and the probe columns.
+fn write_history(path: &Path, cols: &[String], history: &[(f64, Vec<f64>)]) -> Result<()> {
+    let mut s = format!("t,{}\n", cols.join(","));
+    for (t, v) in history {
+        let _ = write!(s, "{t:.7}");
+        for x in v {
+            let _ = write!(s, ",{x:.6e}");
+        }
+        s.push('\n');
+    }
+    write(path, &s)
+}
 
 fn write(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
