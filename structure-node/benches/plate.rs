@@ -1,8 +1,11 @@
-//! 60×60-element clamped plate (BFS, 4 DOF per node): one Newmark step after
-//! factorization, the numeric factorization of K̄, and symbolic + numeric.
-//! Targets (issue 2): ≤ 1 ms per step, ≤ 200 ms to factorize.
+//! 60×60-element clamped plate (BFS, 4 DOF per node, 13,924 free DOFs):
+//! one Newmark step after factorization (the issue-6 "plate step"
+//! microbenchmark), its parts, the numeric factorization of K̄, and
+//! symbolic + numeric. Targets (issue 2): ≤ 1 ms per step, ≤ 200 ms to
+//! factorize.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use faer::Par;
 use scene::SceneDoc;
 use std::hint::black_box;
 use structure_node::config::parse_scene;
@@ -36,37 +39,44 @@ fn model() -> Model {
 
 fn bench(c: &mut Criterion) {
     let m = model();
+    let symbolic = analyze(&m).expect("symbolic");
+    let chol = factorize(&symbolic, &m, &m.k).expect("llt");
+    let amd = factorize(&analyze_with(&m, Ordering::Amd).expect("amd"), &m, &m.k).expect("llt");
     eprintln!(
-        "60x60 clamped plate: {} free DOFs, nnz(K) = {}",
+        "60x60 clamped plate: {} free DOFs, nnz(K) = {}, nnz(L) = {} (faer layout {}), with AMD {}",
         m.nfree,
-        m.k.len()
+        m.k.len(),
+        chol.factor_len(),
+        chol.faer_len(),
+        amd.factor_len()
     );
-    let mut nm = Newmark::new(&m, NewmarkParams::default()).expect("newmark");
-    nm.prepare(&m, 1e-3).expect("factorize");
-    let mut st = State::zeros(m.nfree);
     let f = m.point_vector([1.0, 1.0, 0.0], 10.0);
     let mut g = c.benchmark_group("plate60");
     g.sample_size(50);
-    g.bench_function("newmark_step", |b| {
-        b.iter(|| nm.step(&m, &mut st, black_box(&f), 1e-3).expect("step"))
-    });
-    let symbolic = analyze(&m).expect("symbolic");
-    let mut chol = factorize(&symbolic, &m, &m.k).expect("llt");
-    let nd = analyze_with(&m, Ordering::NestedDissection).expect("nd");
-    let nd = factorize(&nd, &m, &m.k).expect("llt");
-    eprintln!(
-        "nnz(L): AMD {}, nested dissection {}",
-        chol.factor_len(),
-        nd.factor_len()
-    );
+    for (name, par) in [
+        ("newmark_step", Par::Seq),
+        ("newmark_step_2threads", Par::rayon(2)),
+    ] {
+        let mut nm = Newmark::new(&m, NewmarkParams::default()).expect("newmark");
+        nm.set_solve_parallelism(par);
+        nm.prepare(&m, 1e-3).expect("factorize");
+        let mut st = State::zeros(m.nfree);
+        g.bench_function(name, |b| {
+            b.iter(|| nm.step(&m, &mut st, black_box(&f), 1e-3).expect("step"))
+        });
+    }
     let mut x = f.clone();
+    let mut seq = factorize(&symbolic, &m, &m.k).expect("llt");
     g.bench_function("cholesky_solve", |b| {
-        b.iter(|| chol.solve(black_box(&mut x)))
+        b.iter(|| seq.solve(black_box(&mut x)))
     });
-    let mut chol2 = factorize(&symbolic, &m, &m.k).expect("llt");
-    chol2.set_solve_parallelism(faer::Par::rayon(0));
-    g.bench_function("cholesky_solve_rayon", |b| {
-        b.iter(|| chol2.solve(black_box(&mut x)))
+    let mut two = factorize(&symbolic, &m, &m.k).expect("llt");
+    two.set_solve_parallelism(Par::rayon(2));
+    g.bench_function("cholesky_solve_2threads", |b| {
+        b.iter(|| two.solve(black_box(&mut x)))
+    });
+    g.bench_function("cholesky_solve_faer", |b| {
+        b.iter(|| seq.solve_faer(black_box(&mut x)))
     });
     let mut y = vec![0.0; m.nfree];
     g.bench_function("mass_matvec", |b| b.iter(|| m.m_mul(black_box(&f), &mut y)));

@@ -13,6 +13,7 @@
 
 pub mod config;
 pub mod element;
+pub mod factor;
 pub mod modal;
 pub mod model;
 pub mod newmark;

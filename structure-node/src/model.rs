@@ -13,6 +13,8 @@ use crate::config::{
 };
 use crate::element::{beam_element, hermite, plate_element_of, BeamElement, PlateElement, CORNERS};
 use crate::StructureError;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::sparse::linalg::amd;
 use faer::sparse::{Pair, SparseColMat, SymbolicSparseColMat};
 use rayon::prelude::*;
 
@@ -695,61 +697,123 @@ impl Model {
         }
     }
 
-    /// Nested-dissection ordering of the free DOFs of a plate (recursive
-    /// bisection of the node grid by one line of nodes; the DOFs of a node
-    /// stay together). Returns (forward, inverse): `forward[new] = old`.
-    /// None for a beam (its banded matrix needs no reordering).
-    pub fn nested_dissection(&self) -> Option<(Vec<usize>, Vec<usize>)> {
+    /// Fill-reducing ordering of the free DOFs of a plate: `levels` levels
+    /// of nested dissection of the node grid (each region is cut in two by
+    /// a line of nodes across its longer side; the separators are numbered
+    /// after the two halves), then approximate minimum degree (faer's AMD)
+    /// inside each of the remaining regions. With `levels` = 0 this is AMD
+    /// on the whole plate. The top cut makes the two halves independent
+    /// subtrees of the elimination tree (two-thread triangular solves).
+    /// Returns (forward, inverse) with `forward[new] = old`; None for a beam
+    /// (its banded matrix needs no reordering) or if AMD fails.
+    pub fn dissection_order(&self, levels: usize) -> Option<(Vec<usize>, Vec<usize>)> {
         if self.kind != StructureKind::Plate {
             return None;
         }
-        fn nd(i0: usize, i1: usize, j0: usize, j1: usize, stride: usize, out: &mut Vec<usize>) {
+        enum Block {
+            Region(Vec<usize>),
+            Separator(Vec<usize>),
+        }
+        fn cut(r: [usize; 4], level: usize, stride: usize, out: &mut Vec<Block>) {
+            let [i0, i1, j0, j1] = r;
             let (w, h) = (i1.saturating_sub(i0), j1.saturating_sub(j0));
             if w == 0 || h == 0 {
                 return;
             }
-            if w * h <= 16 {
-                for j in j0..j1 {
-                    for i in i0..i1 {
-                        out.push(i + j * stride);
-                    }
-                }
-                return;
-            }
-            if w >= h {
+            let all = |i0: usize, i1: usize, j0: usize, j1: usize| {
+                (j0..j1)
+                    .flat_map(|j| (i0..i1).map(move |i| i + j * stride))
+                    .collect::<Vec<_>>()
+            };
+            if level == 0 || w.max(h) < 3 {
+                out.push(Block::Region(all(i0, i1, j0, j1)));
+            } else if w >= h {
                 let mid = i0 + w / 2;
-                nd(i0, mid, j0, j1, stride, out);
-                nd(mid + 1, i1, j0, j1, stride, out);
-                for j in j0..j1 {
-                    out.push(mid + j * stride);
-                }
+                cut([i0, mid, j0, j1], level - 1, stride, out);
+                cut([mid + 1, i1, j0, j1], level - 1, stride, out);
+                out.push(Block::Separator(all(mid, mid + 1, j0, j1)));
             } else {
                 let mid = j0 + h / 2;
-                nd(i0, i1, j0, mid, stride, out);
-                nd(i0, i1, mid + 1, j1, stride, out);
-                for i in i0..i1 {
-                    out.push(i + mid * stride);
-                }
+                cut([i0, i1, j0, mid], level - 1, stride, out);
+                cut([i0, i1, mid + 1, j1], level - 1, stride, out);
+                out.push(Block::Separator(all(i0, i1, mid, mid + 1)));
             }
         }
         let stride = self.nu + 1;
-        let mut order = Vec::with_capacity(self.n_nodes());
-        nd(0, self.nu + 1, 0, self.nv + 1, stride, &mut order);
+        let mut blocks = Vec::new();
+        cut(
+            [0, self.nu + 1, 0, self.nv + 1],
+            levels,
+            stride,
+            &mut blocks,
+        );
         let dpn = self.dofs_per_node;
+        let free_of = |nodes: &[usize]| -> Vec<usize> {
+            let mut d: Vec<usize> = nodes
+                .iter()
+                .flat_map(|&n| (0..dpn).map(move |k| dpn * n + k))
+                .filter_map(|g| self.free.get(g).copied())
+                .filter(|&f| f != usize::MAX)
+                .collect();
+            d.sort_unstable();
+            d
+        };
+        let cp = self.pattern.col_ptr();
+        let ri = self.pattern.row_idx();
+        let mut local = vec![usize::MAX; self.nfree];
         let mut fwd = Vec::with_capacity(self.nfree);
-        for n in order {
-            for d in 0..dpn {
-                let g = self.free[dpn * n + d];
-                if g != usize::MAX {
-                    fwd.push(g);
+        for b in &blocks {
+            match b {
+                Block::Separator(nodes) => fwd.extend(free_of(nodes)),
+                Block::Region(nodes) => {
+                    let dofs = free_of(nodes);
+                    let n = dofs.len();
+                    if n == 0 {
+                        continue;
+                    }
+                    for (l, &g) in dofs.iter().enumerate() {
+                        local[g] = l;
+                    }
+                    let mut col_ptr = Vec::with_capacity(n + 1);
+                    let mut rows = Vec::new();
+                    col_ptr.push(0usize);
+                    for &g in &dofs {
+                        rows.extend(ri[cp[g]..cp[g + 1]].iter().filter_map(|&r| {
+                            let l = local[r];
+                            (l != usize::MAX).then_some(l)
+                        }));
+                        col_ptr.push(rows.len());
+                    }
+                    for &g in &dofs {
+                        local[g] = usize::MAX;
+                    }
+                    let sub = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, rows);
+                    let mut perm = vec![0usize; n];
+                    let mut perm_inv = vec![0usize; n];
+                    let mut mem = MemBuffer::new(amd::order_maybe_unsorted_scratch::<usize>(
+                        n,
+                        sub.compute_nnz(),
+                    ));
+                    amd::order_maybe_unsorted(
+                        &mut perm,
+                        &mut perm_inv,
+                        sub.as_ref(),
+                        amd::Control::default(),
+                        MemStack::new(&mut mem),
+                    )
+                    .ok()?;
+                    fwd.extend(perm.iter().map(|&l| dofs[l]));
                 }
             }
         }
         if fwd.len() != self.nfree {
             return None;
         }
-        let mut inv = vec![0; self.nfree];
+        let mut inv = vec![usize::MAX; self.nfree];
         for (new, &old) in fwd.iter().enumerate() {
+            if inv[old] != usize::MAX {
+                return None;
+            }
             inv[old] = new;
         }
         Some((fwd, inv))

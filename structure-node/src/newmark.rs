@@ -7,7 +7,8 @@
 //! The state ([`State`]) is kept apart from this scratch, so a checkpoint is
 //! a copy of the state.
 
-use crate::model::{sym_matvec, Model};
+use crate::factor::PackedCholesky;
+use crate::model::Model;
 use crate::StructureError;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::perm::PermRef;
@@ -15,8 +16,10 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
 };
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::SparseColMatRef;
 use faer::{Conj, MatMut, Par, Side};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -86,50 +89,60 @@ fn coef(p: &NewmarkParams, dt: f64) -> Coef {
 /// Fill-reducing ordering for the Cholesky factor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Ordering {
-    /// Approximate minimum degree (faer's default).
+    /// Approximate minimum degree (faer's AMD) on the whole matrix.
     Amd,
-    /// Nested dissection of the plate's node grid (plates; AMD otherwise).
-    NestedDissection,
+    /// `levels` levels of nested dissection of the plate's node grid, AMD
+    /// inside the remaining regions ([`Model::dissection_order`]); AMD for
+    /// a beam.
+    Dissection { levels: usize },
 }
+
+/// The default ordering: nested dissection of the plate's node grid down to
+/// regions two nodes wide, AMD inside those. On the 60×60 clamped BFS
+/// plate it stores 1.40 M factor entries against 1.43 M for plain AMD
+/// (lower triangles) and its top cut makes two independent halves of equal
+/// size, so the triangular solves can run on two threads.
+pub const DEFAULT_ORDERING: Ordering = Ordering::Dissection { levels: 64 };
 
 /// Symbolic analysis (ordering, elimination tree, supernodes) of the
-/// model's sparsity pattern; shared by every factorization on that pattern.
-/// AMD: on the 60×60 clamped BFS plate it gives 1.65 M factor entries
-/// against 1.73 M for the simple node-grid nested dissection.
+/// model's sparsity pattern with [`DEFAULT_ORDERING`]; shared by every
+/// factorization on that pattern.
 pub fn analyze(model: &Model) -> Result<Arc<SymbolicCholesky<usize>>, StructureError> {
-    analyze_with(model, Ordering::Amd)
+    analyze_with(model, DEFAULT_ORDERING)
 }
 
-/// [`analyze`] with a chosen ordering.
+/// [`analyze`] with a chosen ordering. The factorization is always
+/// supernodal (the packed solve of [`PackedCholesky`] reads that layout).
 pub fn analyze_with(
     model: &Model,
     ordering: Ordering,
 ) -> Result<Arc<SymbolicCholesky<usize>>, StructureError> {
     let nd = match ordering {
-        Ordering::NestedDissection => model.nested_dissection(),
+        Ordering::Dissection { levels } => model.dissection_order(levels),
         Ordering::Amd => None,
     };
     let ord = match &nd {
         Some((fwd, inv)) => SymmetricOrdering::Custom(PermRef::new_checked(fwd, inv, model.nfree)),
         None => SymmetricOrdering::Amd,
     };
-    factorize_symbolic_cholesky(
-        model.pattern.as_ref(),
-        Side::Lower,
-        ord,
-        CholeskySymbolicParams::default(),
-    )
-    .map(Arc::new)
-    .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+        ..Default::default()
+    };
+    factorize_symbolic_cholesky(model.pattern.as_ref(), Side::Lower, ord, params)
+        .map(Arc::new)
+        .map_err(|e| StructureError::Numerical(format!("symbolic Cholesky: {e:?}")))
 }
 
-/// A numeric sparse Cholesky factor L Lᵀ with its solve workspace, so that
-/// repeated solves allocate nothing. Solves run sequentially (one right-hand
-/// side is too little work to share); the factorization uses faer's global
-/// parallelism.
+/// A numeric sparse Cholesky factor L Lᵀ. Single right-hand sides are
+/// solved with a packed copy of the factor ([`PackedCholesky`]: no
+/// allocation, sequential unless [`SparseChol::set_solve_parallelism`] asks
+/// for threads); several columns at once with faer's supernodal solve. The
+/// factorization uses faer's global parallelism.
 pub struct SparseChol {
     symbolic: Arc<SymbolicCholesky<usize>>,
     values: Vec<f64>,
+    packed: Option<PackedCholesky>,
     solve_buf: MemBuffer,
     solve_cols: usize,
     solve_par: Par,
@@ -144,6 +157,7 @@ impl SparseChol {
     ) -> Result<Self, StructureError> {
         let mut c = Self {
             values: vec![0.0; symbolic.len_val()],
+            packed: None,
             solve_buf: MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, Par::Seq)),
             solve_cols: 1,
             solve_par: Par::Seq,
@@ -176,21 +190,51 @@ impl SparseChol {
                     "sparse Cholesky failed ({e:?}): the matrix is not positive definite (is the structure supported?)"
                 ))
             })?;
+        let mut packed = match self.packed.take() {
+            Some(mut p) => {
+                p.refill(&self.symbolic, &self.values)?;
+                p
+            }
+            None => PackedCholesky::new(&self.symbolic, &self.values)?,
+        };
+        packed.set_parallel(par_threads(self.solve_par) > 1);
+        self.packed = Some(packed);
         Ok(())
     }
 
-    /// Parallelism of the triangular solves (default sequential).
+    /// Parallelism of the triangular solves (default sequential). For one
+    /// right-hand side more than one thread means: the two independent
+    /// halves of the elimination tree on two threads.
     pub fn set_solve_parallelism(&mut self, par: Par) {
         self.solve_par = par;
         self.solve_buf = MemBuffer::new(
             self.symbolic
                 .solve_in_place_scratch::<f64>(self.solve_cols, par),
         );
+        if let Some(p) = self.packed.as_mut() {
+            p.set_parallel(par_threads(par) > 1);
+        }
     }
 
-    /// Entries of the factor L.
+    /// Entries of the factor L actually stored (lower triangle; faer's
+    /// supernodal layout also keeps the upper half of each diagonal block,
+    /// [`SparseChol::faer_len`]).
     pub fn factor_len(&self) -> usize {
+        self.packed
+            .as_ref()
+            .map_or(self.values.len(), PackedCholesky::factor_len)
+    }
+
+    /// Length of faer's value array of the factor.
+    pub fn faer_len(&self) -> usize {
         self.values.len()
+    }
+
+    /// Solve A x = b in place with faer's own supernodal solve (reference
+    /// for the packed solve).
+    pub fn solve_faer(&mut self, x: &mut [f64]) {
+        let n = x.len();
+        self.solve_mat(MatMut::from_column_major_slice_mut(x, n, 1));
     }
 
     /// Solve A X = B in place for the columns of `rhs`.
@@ -213,8 +257,18 @@ impl SparseChol {
 
     /// Solve A x = b in place.
     pub fn solve(&mut self, x: &mut [f64]) {
-        let n = x.len();
-        self.solve_mat(MatMut::from_column_major_slice_mut(x, n, 1));
+        match self.packed.as_mut() {
+            Some(p) if p.n() == x.len() => p.solve(x),
+            _ => self.solve_faer(x),
+        }
+    }
+}
+
+/// Threads of a faer parallelism setting (rayon(0) = rayon's pool size).
+fn par_threads(par: Par) -> usize {
+    match par {
+        Par::Seq => 1,
+        Par::Rayon(n) => n.get(),
     }
 }
 
@@ -227,17 +281,78 @@ pub fn factorize(
     SparseChol::new(symbolic.clone(), model, val)
 }
 
+/// The effective load of a step, F + M p + α2 K q (eq. 13), in one pass
+/// over the shared symmetric pattern of K and M (row j = column j) with
+/// `u32` row indices.
+struct LoadOp {
+    col_ptr: Vec<usize>,
+    row: Vec<u32>,
+}
+
+impl LoadOp {
+    fn new(model: &Model) -> Result<Self, StructureError> {
+        let ri = model.pattern.row_idx();
+        if model.nfree >= u32::MAX as usize {
+            return Err(StructureError::Numerical(format!(
+                "{} unknowns are too many",
+                model.nfree
+            )));
+        }
+        Ok(Self {
+            col_ptr: model.pattern.col_ptr().to_vec(),
+            row: ri.iter().map(|&r| r as u32).collect(),
+        })
+    }
+
+    /// out = f + M p (+ α2 K q when `kq` is Some((K values, q, α2))).
+    fn apply(
+        &self,
+        m: &[f64],
+        p: &[f64],
+        kq: Option<(&[f64], &[f64], f64)>,
+        f: &[f64],
+        out: &mut [f64],
+    ) {
+        let (cp, ri) = (&self.col_ptr, &self.row);
+        let body = |(j, o): (usize, &mut f64)| {
+            let r = cp[j]..cp[j + 1];
+            let (rows, mv) = (&ri[r.clone()], &m[r.clone()]);
+            let mut s = 0.0;
+            for (&i, &v) in rows.iter().zip(mv) {
+                s += v * p[i as usize];
+            }
+            if let Some((k, q, a2)) = kq {
+                let mut t = 0.0;
+                for (&i, &v) in rows.iter().zip(&k[r]) {
+                    t += v * q[i as usize];
+                }
+                s += a2 * t;
+            }
+            *o = f[j] + s;
+        };
+        if out.len() > 4096 {
+            out.par_iter_mut()
+                .enumerate()
+                .with_min_len(1024)
+                .for_each(body);
+        } else {
+            out.iter_mut().enumerate().for_each(body);
+        }
+    }
+}
+
 /// The Newmark solver: parameters, factorization and work vectors (no state).
 pub struct Newmark {
     pub params: NewmarkParams,
     symbolic: Arc<SymbolicCholesky<usize>>,
+    load: LoadOp,
+    solve_par: Par,
     factored_dt: Option<f64>,
     llt: Option<SparseChol>,
     keff: Vec<f64>,
     // work vectors
     p: Vec<f64>,
     q: Vec<f64>,
-    tmp: Vec<f64>,
     rhs: Vec<f64>,
     /// Number of numeric factorizations done (diagnostics).
     pub factorizations: usize,
@@ -250,15 +365,26 @@ impl Newmark {
         Ok(Self {
             params,
             symbolic,
+            load: LoadOp::new(model)?,
+            solve_par: Par::Seq,
             factored_dt: None,
             llt: None,
             keff: vec![0.0; model.k.len()],
             p: vec![0.0; n],
             q: vec![0.0; n],
-            tmp: vec![0.0; n],
             rhs: vec![0.0; n],
             factorizations: 0,
         })
+    }
+
+    /// Threads of the triangular solves of a step: `Par::Seq` (default) or
+    /// `Par::rayon(2)` to solve the two halves of the plate's elimination
+    /// tree in parallel (helps only when a second core is free).
+    pub fn set_solve_parallelism(&mut self, par: Par) {
+        self.solve_par = par;
+        if let Some(l) = self.llt.as_mut() {
+            l.set_solve_parallelism(par);
+        }
     }
 
     /// The symbolic factorization (shared with modal analysis).
@@ -289,7 +415,11 @@ impl Newmark {
         }
         match self.llt.as_mut() {
             Some(l) => l.refactor(model, &self.keff)?,
-            None => self.llt = Some(factorize(&self.symbolic, model, &self.keff)?),
+            None => {
+                let mut l = factorize(&self.symbolic, model, &self.keff)?;
+                l.set_solve_parallelism(self.solve_par);
+                self.llt = Some(l);
+            }
         }
         self.factored_dt = Some(dt);
         self.factorizations += 1;
@@ -351,16 +481,15 @@ impl Newmark {
             self.q[i] = c[1] * y + c[4] * v + c[5] * a;
         }
         // rhs = F + M (p + α1 q) + α2 K q
-        sym_matvec(&model.pattern, &model.m, &self.p, &mut self.rhs);
-        for (r, f) in self.rhs.iter_mut().zip(f_next) {
-            *r += f;
+        if model.m.len() != self.load.row.len() || f_next.len() != n {
+            return Err(StructureError::Input(format!(
+                "step: the model or the force vector ({} entries) does not match the integrator ({n} DOFs)",
+                f_next.len()
+            )));
         }
-        if al2 != 0.0 {
-            sym_matvec(&model.pattern, &model.k, &self.q, &mut self.tmp);
-            for (r, t) in self.rhs.iter_mut().zip(&self.tmp) {
-                *r += al2 * t;
-            }
-        }
+        let kq = (al2 != 0.0).then_some((&model.k[..], &self.q[..], al2));
+        self.load
+            .apply(&model.m, &self.p, kq, f_next, &mut self.rhs);
         let llt = self
             .llt
             .as_mut()
