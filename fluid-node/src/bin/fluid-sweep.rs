@@ -775,6 +775,20 @@ fn register_font() {
     });
 }
 
+/// An axis label with three significant digits (log axes give values such
+/// as 0.6000000000000001).
+fn sig3(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let digits = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+    if v.abs() >= 1e5 || v.abs() < 1e-3 {
+        format!("{v:.2e}")
+    } else {
+        format!("{v:.digits$}")
+    }
+}
+
 /// Log-log scatter, one colour per series, each point labelled. Points with
 /// a non-positive or non-finite coordinate (e.g. an error of exactly 0, the
 /// finest run when it is the estimate) cannot be drawn on a log axis and
@@ -809,6 +823,8 @@ fn log_log_plot(path: &Path, title: &str, xl: &str, yl: &str, series: &[Labelled
         .configure_mesh()
         .x_desc(xl)
         .y_desc(yl)
+        .x_label_formatter(&|v| sig3(*v))
+        .y_label_formatter(&|v| sig3(*v))
         .label_style(("sans-serif", 14))
         .draw()
         .map_err(|e| draw(&e))?;
