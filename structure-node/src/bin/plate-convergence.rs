@@ -10,7 +10,7 @@
 //! is the resolution sweep of issue 6: meshes 5×5, 10×10, 20×20, 40×40,
 //! 60×60, 80×80 (`--meshes`), BFS (`--element acm` or `both` adds ACM), and
 //! for each mesh and case the relative error and the wall time (median of
-//! `--repeats` runs, default 3): assembly + symbolic and numeric
+//! `--repeats` runs after one untimed warm-up, default 3): assembly + symbolic and numeric
 //! factorization + static solve for the four deflection cases, assembly +
 //! modal solve (lowest mode) for the frequency. Writes
 //! `DIR/plate-convergence.md` (table), `DIR/plate-convergence.csv` (one row
@@ -200,10 +200,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Time `f` `repeats` times; its last value and the median wall time.
+/// Time `f` `repeats` times after one untimed warm-up run; its last value
+/// and the median wall time.
 fn timed<T>(repeats: usize, mut f: impl FnMut() -> Result<T>) -> Result<(T, f64)> {
     let mut times = Vec::with_capacity(repeats);
-    let mut last = None;
+    let mut last = Some(f()?);
     for _ in 0..repeats {
         let t = Instant::now();
         let v = f()?;
@@ -332,14 +333,18 @@ fn markdown(args: &Args, rows: &[Row]) -> String {
     let meshes: Vec<String> = args.meshes.iter().map(|n| n.to_string()).collect();
     let _ = writeln!(
         s,
-        "Plate convergence sweep (`cargo run --release -p structure-node --bin plate-convergence -- --out DIR --meshes {} --element {:?} --repeats {}`, {threads} hardware threads).\n",
+        "Plate convergence sweep (`cargo run --release -p structure-node --bin plate-convergence -- --out DIR --meshes {} --element {} --repeats {}`, {threads} hardware threads).\n",
         meshes.join(","),
-        args.element,
+        match args.element {
+            Elements::Bfs => "bfs",
+            Elements::Acm => "acm",
+            Elements::Both => "both",
+        },
         args.repeats
     );
     let _ = writeln!(
         s,
-        "Square plate, relative error of the centre deflection (SS: Navier series {:.7} q a⁴/D, {:.7} P a²/D; clamped: 0.00126532 q a⁴/D, 0.005612 P a²/D) and of the clamped λ² = 35.985, with the median wall time of {} runs: model assembly + symbolic and numeric Cholesky + static solve for the deflections, assembly + subspace iteration (lowest mode) for λ². The clamped references have 5–6 significant digits, so errors below ≈ 1e-6 are at their precision.\n",
+        "Square plate, relative error of the centre deflection (SS: Navier series {:.7} q a⁴/D, {:.7} P a²/D; clamped: 0.00126532 q a⁴/D, 0.005612 P a²/D) and of the clamped λ² = 35.985, with the median wall time of {} runs (after one untimed warm-up run): model assembly + symbolic and numeric Cholesky + static solve for the deflections, assembly + subspace iteration (lowest mode) for λ². The clamped references have 5–6 significant digits, so errors below ≈ 1e-6 are at their precision.\n",
         navier(false),
         navier(true),
         args.repeats
@@ -422,7 +427,7 @@ fn plot(path: &Path, rows: &[Row]) -> Result<()> {
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
-        .x_desc("wall time (s): assembly + factorization + solve")
+        .x_desc("wall time (s): assembly + factorization + static solve (λ²: + subspace iteration)")
         .y_desc("|relative error|")
         .x_label_formatter(&|v| format!("{v:.0e}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
