@@ -129,8 +129,7 @@ impl BlockIc {
             row.sort_unstable_by_key(|e| e.0);
             // L_kj = (A_kj − Σ_{m<j} L_km L_jm) / L_jj, pattern of A.
             let base = self.col.len();
-            for idx in 0..row.len() {
-                let (j, akj) = row[idx];
+            for &(j, akj) in &row {
                 let j = j as usize;
                 let (js, je) = (self.start[j] as usize, self.start[j + 1] as usize);
                 let mut sum = 0.0;
@@ -152,7 +151,7 @@ impl BlockIc {
             }
             let sq: f64 = self.val[base..].iter().map(|v| v * v).sum();
             let d = a.diag[r0 + k] - sq;
-            if !(d > 0.0) {
+            if d.is_nan() || d <= 0.0 {
                 return false;
             }
             self.diag.push(d.sqrt());
@@ -225,20 +224,19 @@ fn precondition(a: &Matrix, pre: Preconditioner, w: &mut CgWork) -> f64 {
     match pre {
         Preconditioner::Jacobi => {
             let (r, inv) = (&w.r, &w.inv_diag);
-            let partial: Vec<f64> = w
-                .z
-                .par_chunks_mut(BLOCK)
-                .enumerate()
-                .map(|(bi, z)| {
-                    let o = bi * BLOCK;
-                    let mut rz = 0.0;
-                    for k in 0..z.len() {
-                        z[k] = inv[o + k] * r[o + k];
-                        rz += r[o + k] * z[k];
-                    }
-                    rz
-                })
-                .collect();
+            let partial: Vec<f64> =
+                w.z.par_chunks_mut(BLOCK)
+                    .enumerate()
+                    .map(|(bi, z)| {
+                        let o = bi * BLOCK;
+                        let mut rz = 0.0;
+                        for k in 0..z.len() {
+                            z[k] = inv[o + k] * r[o + k];
+                            rz += r[o + k] * z[k];
+                        }
+                        rz
+                    })
+                    .collect();
             partial.iter().sum()
         }
         Preconditioner::BlockIc0 => {

@@ -806,7 +806,10 @@ impl Fluid {
                         }
                     }
                 }
-                match corrected.then(|| corrected_gradient(&m, &g, dim, n0)).flatten() {
+                match corrected
+                    .then(|| corrected_gradient(&m, &g, dim, n0))
+                    .flatten()
+                {
                     Some(gc) => g = gc,
                     None => g.iter_mut().for_each(|ga| *ga *= gcoef),
                 }
@@ -964,7 +967,10 @@ impl Fluid {
             if !(x.iter().chain(v.iter()).all(|c| c.is_finite()) && pres[i].is_finite()) {
                 return true;
             }
+            // A particle that was already out (over the rim of the open
+            // tank, or outside it) is spilled water, not a penetration.
             escaped_face(&x, p, out_disp, half, up).is_some()
+                && inside_tank(&s.pos[i], p, out_disp, half, up)
         });
         if let Some(i) = bad {
             let x = pos[i];
@@ -1076,7 +1082,7 @@ fn corrected_gradient(m: &[[f64; 3]; 3], g: &[f64; 3], dim: usize, n0: f64) -> O
     if dim == 2 {
         let (a, b, c, d) = (m[0][0] * s, m[0][1] * s, m[1][0] * s, m[1][1] * s);
         let det = a * d - b * c;
-        if !(det > 0.25) {
+        if det.is_nan() || det <= 0.25 {
             return None;
         }
         let (x, y) = (g[0] * s, g[1] * s);
@@ -1101,7 +1107,7 @@ fn corrected_gradient(m: &[[f64; 3]; 3], g: &[f64; 3], dim: usize, n0: f64) -> O
             ],
         ];
         let det = a[0][0] * cof[0][0] + a[0][1] * cof[1][0] + a[0][2] * cof[2][0];
-        if !(det > 0.125) {
+        if det.is_nan() || det <= 0.125 {
             return None;
         }
         let x = [g[0] * s, g[1] * s, g[2] * s];
@@ -1109,6 +1115,15 @@ fn corrected_gradient(m: &[[f64; 3]; 3], g: &[f64; 3], dim: usize, n0: f64) -> O
             (cof[i][0] * x[0] + cof[i][1] * x[1] + cof[i][2] * x[2]) / det
         }))
     }
+}
+
+/// Below the rim and within the wall layers' outer faces horizontally.
+fn inside_tank(x: &[f64; 3], p: &Params, out_disp: f64, half: f64, up: usize) -> bool {
+    x[up] < p.hi[up]
+        && x[up] >= p.lo[up] - half - out_disp
+        && (0..p.dim)
+            .filter(|&a| a != up)
+            .all(|a| x[a] >= p.lo[a] - half - out_disp && x[a] <= p.hi[a] + half + out_disp)
 }
 
 fn escaped_face(
