@@ -137,7 +137,7 @@ pub struct PpeSpec {
     /// run when the Courant number picks longer steps. 0 = γ at every step.
     #[serde(default = "d_gamma_dt")]
     pub gamma_reference_dt: f64,
-    /// Upper bound of the scaled blend (default 0.2).
+    /// Upper bound of the scaled blend (default 0.05).
     #[serde(default = "d_gamma_max")]
     pub gamma_max: f64,
     /// Relative residual |r|/|b| at which CG stops (default 1e-6).
@@ -158,7 +158,7 @@ fn d_gamma_dt() -> f64 {
     1e-4
 }
 fn d_gamma_max() -> f64 {
-    0.2
+    0.05
 }
 fn d_tol() -> f64 {
     1e-6

@@ -357,7 +357,14 @@ impl Fluid {
                     .vel
                     .par_iter()
                     .zip(s.kind.par_iter())
-                    .map(|(v, k)| if *k == Kind::Fluid { dot3(v, v) } else { 0.0 })
+                    .zip(s.pos.par_iter())
+                    .map(|((v, k), x)| {
+                        if *k == Kind::Fluid && !spilled(x, &self.params) {
+                            dot3(v, v)
+                        } else {
+                            0.0
+                        }
+                    })
                     .reduce(|| 0.0, f64::max);
                 let umax = umax2.sqrt();
                 if umax > 0.0 {
@@ -515,6 +522,11 @@ impl Fluid {
             .zip(sc.pstar.par_iter_mut())
             .enumerate()
             .for_each(|(i, (vs, ps))| match s.kind[i] {
+                Kind::Fluid if spilled(&s.pos[i], &p) && s.pos[i][p.dim - 1] < p.lo[p.dim - 1] => {
+                    // Spilled water below the tank bottom: parked.
+                    *vs = [0.0; 3];
+                    *ps = s.pos[i];
+                }
                 Kind::Fluid => {
                     let vi = s.vel[i];
                     let mut acc = p.g;
@@ -579,6 +591,12 @@ impl Fluid {
                 let pi = pstar[i];
                 let vi = vstar[i];
                 let is_wall = s.kind[i] == Kind::Wall;
+                if !is_wall && spilled(&pi, &p) {
+                    // Spilled water is on its own surface (P = 0) and never a PPE row.
+                    *surf = 1;
+                    *rhs = 0.0;
+                    return;
+                }
                 let mut wet = false;
                 let (mut nd, mut div) = (0.0, 0.0);
                 let mut f = [0.0; 3];
@@ -1115,6 +1133,18 @@ fn corrected_gradient(m: &[[f64; 3]; 3], g: &[f64; 3], dim: usize, n0: f64) -> O
             (cof[i][0] * x[0] + cof[i][1] * x[1] + cof[i][2] * x[2]) / det
         }))
     }
+}
+
+/// Spilled water: below the rim and horizontally beyond the outer face of
+/// the tank's boundary layers (it came over the rim). It takes no part in
+/// the time step, has P = 0 and is parked once below the tank bottom.
+fn spilled(x: &[f64; 3], p: &Params) -> bool {
+    let up = p.dim - 1;
+    let m = p.layers as f64 * p.l0;
+    x[up] < p.hi[up]
+        && (0..p.dim)
+            .filter(|&a| a != up)
+            .any(|a| x[a] < p.lo[a] - m || x[a] > p.hi[a] + m)
 }
 
 /// Below the rim and within the wall layers' outer faces horizontally.
