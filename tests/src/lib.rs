@@ -104,3 +104,42 @@ pub fn describe(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// A scene shipped in `deploy/scenes`.
+pub fn scene(name: &str) -> PathBuf {
+    root().join("deploy/scenes").join(name)
+}
+
+/// A TCP port free on loopback now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("no free port: {e}"))
+}
+
+/// Processes killed when the test ends, however it ends.
+pub struct Kill(pub Vec<std::process::Child>);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Start `cmd` with stdout and stderr appended to `log`.
+pub fn spawn(cmd: &mut Command, log: &Path) -> std::process::Child {
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .unwrap_or_else(|e| panic!("{}: {e}", log.display()));
+    let g = f.try_clone().unwrap_or_else(|e| panic!("{e}"));
+    cmd.stdin(std::process::Stdio::null())
+        .stdout(f)
+        .stderr(g)
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {cmd:?}: {e}"))
+}

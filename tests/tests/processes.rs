@@ -1,40 +1,11 @@
 //! Every node as its own process on loopback Zenoh.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
-use tests::{bin, csv, describe, root, run_with_limit, scratch, summary};
-
-fn scene(name: &str) -> PathBuf {
-    root().join("deploy/scenes").join(name)
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap_or_else(|e| panic!("no free port: {e}"))
-}
-
-struct Kill(Vec<Child>);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn spawn(cmd: &mut Command, log: &Path) -> Child {
-    let f = std::fs::File::create(log).unwrap_or_else(|e| panic!("{}: {e}", log.display()));
-    let g = f.try_clone().unwrap_or_else(|e| panic!("{e}"));
-    cmd.stdin(Stdio::null())
-        .stdout(f)
-        .stderr(g)
-        .spawn()
-        .unwrap_or_else(|e| panic!("starting {cmd:?}: {e}"))
-}
+use tests::{
+    bin, csv, describe, free_port, root, run_with_limit, scene, scratch, spawn, summary, Kill,
+};
 
 const WALL: &str = "hydrostatic-2d-elastic-wall.toml";
 
