@@ -24,26 +24,7 @@ pub struct RunFigures {
     pub wall_time_s: Option<f64>,
 }
 
-/// First impact and first peak of a pressure history (see module docs).
-pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
-    let max = series
-        .iter()
-        .map(|s| s.1)
-        .filter(|v| v.is_finite())
-        .fold(f64::MIN, f64::max);
-    if max <= 0.0 {
-        return None;
-    }
-    // An absolute cap keeps a late non-physical spike (a thrown particle can
-    // read 800 kPa) from hiding the first impact.
-    let thr = (0.05 * max).clamp(50.0, 500.0);
-    let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
-    let peak = series
-        .iter()
-        .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
-        .fold((t0, f64::MIN), |a, s| if s.1 > a.1 { *s } else { a });
-    Some((t0, peak))
-}
+pub use scene::output::first_peak;
 
 fn extreme_abs(csv: &Csv, names: &[String]) -> Option<(String, f64, f64)> {
     let mut best: Option<(String, f64, f64)> = None;

@@ -188,6 +188,30 @@ pub fn write_summary(dir: &Path, summary: &serde_json::Value) -> std::io::Result
     std::fs::rename(&tmp, dir.join("summary.json"))
 }
 
+/// First impact and first peak of a pressure history `(t, p)`: the impact is
+/// the first sample above 5 % of the run's maximum, clamped to [50, 500] Pa
+/// (an absolute cap, so that a late non-physical spike — a thrown particle
+/// can read 800 kPa — cannot hide the first impact); the first peak is the
+/// largest pressure within 0.1 s after it. Returns (impact time, (peak time,
+/// peak)). The rule of `coupler compare` and of `fluid-sweep`.
+pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
+    let max = series
+        .iter()
+        .map(|s| s.1)
+        .filter(|v| v.is_finite())
+        .fold(f64::MIN, f64::max);
+    if max <= 0.0 {
+        return None;
+    }
+    let thr = (0.05 * max).clamp(50.0, 500.0);
+    let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
+    let peak = series
+        .iter()
+        .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
+        .fold((t0, f64::MIN), |a, s| if s.1 > a.1 { *s } else { a });
+    Some((t0, peak))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

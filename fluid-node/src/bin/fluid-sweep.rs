@@ -436,28 +436,7 @@ fn write_2d(out: &Path, rows: &[Row2d], dt_max: f64) -> Result<()> {
 
 // ---------------------------------------------------------------- 3D ----
 
-/// First impact and first peak of a pressure history, the rule of
-/// `coupler/src/compare.rs::first_peak` (copied, so that fluid-node does not
-/// depend on the coupler): the impact is the first sample above 5 % of the
-/// run's maximum, clamped to [50, 500] Pa; the first peak is the largest
-/// pressure within 0.1 s after the impact.
-fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
-    let max = series
-        .iter()
-        .map(|s| s.1)
-        .filter(|v| v.is_finite())
-        .fold(f64::MIN, f64::max);
-    if max <= 0.0 {
-        return None;
-    }
-    let thr = (0.05 * max).clamp(50.0, 500.0);
-    let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
-    let peak = series
-        .iter()
-        .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
-        .fold((t0, f64::MIN), |a, s| if s.1 > a.1 { *s } else { a });
-    Some((t0, peak))
-}
+use scene::output::first_peak;
 
 /// Peak of one pressure column: impact time, peak time, peak value.
 type Peak = Option<(f64, f64, f64)>;
