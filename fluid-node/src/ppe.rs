@@ -334,23 +334,36 @@ pub fn pcg(
         let alpha = rz / pq;
         let p = &w.p;
         let q = &w.q;
-        let partial: Vec<f64> = x
+        // Jacobi is applied in the same pass as the x and r updates (one
+        // sweep over the vectors); other preconditioners after it.
+        let jacobi = pre == Preconditioner::Jacobi;
+        let inv = &w.inv_diag;
+        let partial: Vec<(f64, f64)> = x
             .par_chunks_mut(BLOCK)
             .zip(w.r.par_chunks_mut(BLOCK))
+            .zip(w.z.par_chunks_mut(BLOCK))
             .enumerate()
-            .map(|(bi, (xs, r))| {
+            .map(|(bi, ((xs, r), z))| {
                 let o = bi * BLOCK;
-                let mut rr = 0.0;
+                let (mut rr, mut rz) = (0.0, 0.0);
                 for k in 0..r.len() {
                     xs[k] += alpha * p[o + k];
                     r[k] -= alpha * q[o + k];
                     rr += r[k] * r[k];
+                    if jacobi {
+                        z[k] = inv[o + k] * r[k];
+                        rz += r[k] * z[k];
+                    }
                 }
-                rr
+                (rr, rz)
             })
             .collect();
-        rr = partial.iter().sum();
-        let rz_new = precondition(a, pre, w);
+        rr = partial.iter().map(|v| v.0).sum();
+        let rz_new = if jacobi {
+            partial.iter().map(|v| v.1).sum()
+        } else {
+            precondition(a, pre, w)
+        };
         let beta = rz_new / rz;
         rz = rz_new;
         let z = &w.z;
