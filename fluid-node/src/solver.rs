@@ -464,6 +464,26 @@ impl Fluid {
         dt: f64,
         patch_end: Option<PatchFields<'_>>,
     ) -> Result<StepStats, FluidError> {
+        self.step_stages(dt, patch_end, false)
+    }
+
+    /// Benchmark entry (not API): [`Self::step`] up to and including the PPE
+    /// assembly (neighbour search, V*, r*, free surface and source term,
+    /// matrix and right-hand side), without the solve; the state is not
+    /// advanced (it may be reordered by cell, as at a step). The stats carry
+    /// the stage times (`time_explicit`: V*, r*, free surface and source;
+    /// `time_assemble`: matrix and right-hand side) and the PPE row count.
+    #[doc(hidden)]
+    pub fn bench_assemble_ppe(&mut self, dt: f64) -> Result<StepStats, FluidError> {
+        self.step_stages(dt, None, true)
+    }
+
+    fn step_stages(
+        &mut self,
+        dt: f64,
+        patch_end: Option<PatchFields<'_>>,
+        assemble_only: bool,
+    ) -> Result<StepStats, FluidError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(FluidError::State(format!("time step {dt} is not positive")));
         }
@@ -723,6 +743,9 @@ impl Fluid {
             }
         }
         st.time_assemble = t2.elapsed().as_secs_f64();
+        if assemble_only {
+            return Ok(st);
+        }
         let t3 = Instant::now();
         let res = pcg(
             &sc.mat,
