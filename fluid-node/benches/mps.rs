@@ -1,7 +1,16 @@
-//! Criterion benches: neighbour search and one full step on the paper's 3D
-//! dam break (initial state, 46,080 particles), and a Jacobi-PCG solve of a
-//! 3D MPS-like Poisson matrix (30 × 30 × 30, 32 neighbours per row).
-//! PPE assembly and solve shares inside real steps: `fluid-bench`.
+//! Criterion benches: neighbour search, one full step and the PPE assembly
+//! on the paper's 3D dam break (initial state, 46,080 particles), and a
+//! Jacobi-PCG solve of a 3D MPS-like Poisson matrix (30 × 30 × 30, 32
+//! neighbours per row). PPE assembly and solve shares inside real steps:
+//! `fluid-bench`.
+//!
+//! The PPE assembly (eq. 6) is timed inside `Fluid::bench_assemble_ppe`,
+//! which runs a step up to the PPE without solving it:
+//! `ppe/assembly_matrix_rhs_dam_break_3d_t0` is the matrix −∇² (eq. 4) and
+//! the right-hand side vector (the step's `time_assemble`);
+//! `ppe/vstar_source_matrix_rhs_dam_break_3d_t0` adds the pass before it that
+//! computes n*, ∇·V* and the free-surface flags, i.e. the source term of
+//! eq. 6, together with V*, r* (the step's `time_explicit`).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fluid_node::kernel::w;
@@ -10,6 +19,7 @@ use fluid_node::participant::build;
 use fluid_node::ppe::{pcg_jacobi, CgWork, ChunkCsr, Matrix};
 use scene::SceneDoc;
 use std::path::Path;
+use std::time::Duration;
 
 fn scene() -> fluid_node::Fluid {
     let path =
@@ -42,6 +52,41 @@ fn bench_step(c: &mut Criterion) {
         b.iter(|| {
             f.set_state(s0.clone()).expect("state");
             f.step(1e-4, None).expect("step")
+        })
+    });
+    g.finish();
+}
+
+fn bench_assemble(c: &mut Criterion) {
+    let mut f = scene();
+    let dt = 1e-4;
+    let st = f.bench_assemble_ppe(dt).expect("assemble");
+    println!(
+        "PPE of the 3D dam break at t = 0: {} particles, {} rows, {} free-surface particles",
+        f.len(),
+        st.ppe_rows,
+        st.surface
+    );
+    let mut g = c.benchmark_group("ppe");
+    g.sample_size(20);
+    g.bench_function("assembly_matrix_rhs_dam_break_3d_t0", |b| {
+        b.iter_custom(|iters| {
+            let mut t = Duration::ZERO;
+            for _ in 0..iters {
+                let st = f.bench_assemble_ppe(dt).expect("assemble");
+                t += Duration::from_secs_f64(st.time_assemble);
+            }
+            t
+        })
+    });
+    g.bench_function("vstar_source_matrix_rhs_dam_break_3d_t0", |b| {
+        b.iter_custom(|iters| {
+            let mut t = Duration::ZERO;
+            for _ in 0..iters {
+                let st = f.bench_assemble_ppe(dt).expect("assemble");
+                t += Duration::from_secs_f64(st.time_explicit + st.time_assemble);
+            }
+            t
         })
     });
     g.finish();
@@ -122,5 +167,11 @@ fn bench_solve(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_search, bench_step, bench_solve);
+criterion_group!(
+    benches,
+    bench_search,
+    bench_step,
+    bench_assemble,
+    bench_solve
+);
 criterion_main!(benches);
