@@ -87,6 +87,11 @@ pub struct CouplingConfig {
     /// Default true.
     #[serde(default = "d_true")]
     pub skip_dry: bool,
+    /// Rebuild the KFBI matrix at the start of every window on the deformed
+    /// interface instead of once on the reference geometry (only to measure
+    /// what building it once saves). Default false.
+    #[serde(default)]
+    pub rebuild_mapping: bool,
     /// Restart checkpoints: at the first output time after every N windows
     /// the coupler and both nodes save their states into `OUT/checkpoint/`,
     /// for `coupler run --resume OUT`. 0 = never. Default 0.
@@ -171,6 +176,7 @@ impl Default for CouplingConfig {
             radius: None,
             subsamples: d_sub(),
             skip_dry: true,
+            rebuild_mapping: false,
             checkpoint_interval: 0,
             advance_timeout: d_timeout(),
             request_timeout: d_request_timeout(),

@@ -11,6 +11,7 @@
 //! - [`run`]: the run to the end time and its files (probes.csv,
 //!   coupling.csv, summary.json, VTK series).
 //! - [`plots`], [`compare`]: PNG plots and the paper's rigid/elastic comparison.
+//! - [`bench`], [`studies`]: `coupler bench coupling | stability | skip` (issue 6).
 
 pub mod acceleration;
 pub mod bench;
@@ -20,3 +21,4 @@ pub mod kfbi;
 pub mod plots;
 pub mod run;
 pub mod scheme;
+pub mod studies;

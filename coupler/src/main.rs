@@ -38,7 +38,8 @@ enum Cmd {
     /// every scheme and acceleration and tabulates iterations, wall time and
     /// the peak-deflection difference from a tight-tolerance reference.
     Bench {
-        /// Study: `coupling`.
+        /// Study: `coupling`, `stability` (stress tests and the limits
+        /// found) or `skip` (each saving switched off, on the default scene).
         study: String,
         /// Scene (default: the embedded small elastic dam break).
         #[arg(long)]
@@ -167,7 +168,21 @@ fn main() -> ExitCode {
                     ExitCode::SUCCESS
                 })
                 .map_err(anyhow::Error::from),
-            other => Err(anyhow::anyhow!("unknown study `{other}` (known: coupling)")),
+            "stability" => coupler::studies::stability(&out, &sets)
+                .map(|md| {
+                    print!("{md}");
+                    ExitCode::SUCCESS
+                })
+                .map_err(anyhow::Error::from),
+            "skip" => coupler::studies::skip(&out, &sets)
+                .map(|md| {
+                    print!("{md}");
+                    ExitCode::SUCCESS
+                })
+                .map_err(anyhow::Error::from),
+            other => Err(anyhow::anyhow!(
+                "unknown study `{other}` (known: coupling, stability, skip)"
+            )),
         },
         Cmd::Render { vtp, out, field } => {
             let title = format!("{} ({field})", vtp.display());

@@ -86,6 +86,69 @@ struct Outputs {
     dir: Option<PathBuf>,
     /// Largest nodal von Mises stress seen in the structure snapshots: (Pa, t, node position).
     max_vm: Option<(f64, f64, [f64; 3])>,
+    energy: EnergyTrack,
+}
+
+/// Energies over the run, from the participants' `kinetic_energy`,
+/// `potential_energy` and `strain_energy` stats after every window (for the
+/// stability study: a blow-up shows as energy growing beyond its start).
+#[derive(Clone, Debug, Default)]
+struct EnergyTrack {
+    /// Fluid kinetic + potential energy after the first window, J.
+    fluid_first: Option<f64>,
+    /// Largest fluid kinetic + potential energy: (J, t).
+    fluid_max: Option<(f64, f64)>,
+    /// Largest fluid kinetic energy: (J, t).
+    fluid_max_kinetic: Option<(f64, f64)>,
+    /// Largest structure kinetic + strain energy: (J, t).
+    structure_max: Option<(f64, f64)>,
+}
+
+impl EnergyTrack {
+    fn update(&mut self, c: &Coupling) {
+        let get = |role: Role, name: &str| {
+            c.stats(role)
+                .iter()
+                .find(|(k, _)| k == name)
+                .map(|(_, v)| *v)
+                .filter(|v| v.is_finite())
+        };
+        let t = c.time();
+        let up = |slot: &mut Option<(f64, f64)>, v: f64| {
+            if slot.is_none_or(|(m, _)| v > m) {
+                *slot = Some((v, t));
+            }
+        };
+        if let (Some(ke), Some(pe)) = (
+            get(Role::Fluid, "kinetic_energy"),
+            get(Role::Fluid, "potential_energy"),
+        ) {
+            self.fluid_first.get_or_insert(ke + pe);
+            up(&mut self.fluid_max, ke + pe);
+            up(&mut self.fluid_max_kinetic, ke);
+        }
+        if let (Some(ke), Some(se)) = (
+            get(Role::Structure, "kinetic_energy"),
+            get(Role::Structure, "strain_energy"),
+        ) {
+            up(&mut self.structure_max, ke + se);
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let pair = |p: Option<(f64, f64)>| {
+            p.map_or(
+                serde_json::Value::Null,
+                |(v, t)| serde_json::json!({ "value": v, "t": t }),
+            )
+        };
+        serde_json::json!({
+            "fluid_first_window": self.fluid_first,
+            "fluid_max": pair(self.fluid_max),
+            "fluid_max_kinetic": pair(self.fluid_max_kinetic),
+            "structure_max": pair(self.structure_max),
+        })
+    }
 }
 
 impl Outputs {
@@ -106,6 +169,7 @@ impl Outputs {
                     structure_vtk: opts.vtk.then(|| PvdSeries::new(dir, "structure")),
                     dir: Some(dir.clone()),
                     max_vm: None,
+                    energy: EnergyTrack::default(),
                 })
             }
             None => Ok(Self {
@@ -115,6 +179,7 @@ impl Outputs {
                 structure_vtk: None,
                 dir: None,
                 max_vm: None,
+                energy: EnergyTrack::default(),
             }),
         }
     }
@@ -154,6 +219,7 @@ impl Outputs {
                 .then(|| PvdSeries::resume(dir, "structure", meta.structure_pvd.clone())),
             dir: Some(dir.to_path_buf()),
             max_vm: None,
+            energy: EnergyTrack::default(),
         })
     }
 
@@ -329,6 +395,7 @@ pub fn run_with_reattach(
         "coupled": c.is_coupled(),
         "reattached": recoveries,
         "probes": out.probes.stats_json(),
+        "energy": out.energy.json(),
     });
     if let Some((v, t, p)) = out.max_vm {
         summary["max_von_mises"] = serde_json::json!({ "value": v, "t": t, "position": p });
@@ -416,6 +483,7 @@ fn window(
     let dt = c.next_dt(next_out - c.time());
     let report = c.step(dt)?;
     out.window(&report)?;
+    out.energy.update(c);
     progress.window(&report, opts.end_time);
     if c.time() >= next_out - eps {
         let values = c.probe_values();

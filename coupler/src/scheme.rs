@@ -139,6 +139,11 @@ pub struct Coupling {
     fluid: Option<Side>,
     structure: Option<Side>,
     map: Option<Kfbi>,
+    /// The mapping's radius and dimension (kept for `rebuild_mapping`).
+    map_radius: f64,
+    map_dim: usize,
+    /// Windows whose mapping was rebuilt (`rebuild_mapping`).
+    pub mapping_rebuilds: u64,
     cfg: CouplingConfig,
     accel: Accelerator,
     /// Accepted interface state on the structure nodes: [d (3N); v (3N)].
@@ -302,6 +307,7 @@ impl Coupling {
         }
         let mut map = None;
         let mut nodes = 0;
+        let (mut map_radius, mut map_dim) = (0.0, 3);
         if let (Some(f), Some(s)) = (&fluid, &structure) {
             let fm: &InterfaceMesh = &f.reply.mesh;
             let sm: &InterfaceMesh = &s.reply.mesh;
@@ -331,6 +337,8 @@ impl Coupling {
                     "KFBI mapping built"
                 );
                 map = Some(m);
+                map_radius = radius;
+                map_dim = dim;
             }
         }
         let accel = Accelerator::new(cfg.method());
@@ -338,6 +346,9 @@ impl Coupling {
             fluid,
             structure,
             map,
+            map_radius,
+            map_dim,
+            mapping_rebuilds: 0,
             accel,
             cfg,
             d: vec![0.0; 3 * nodes],
@@ -646,12 +657,17 @@ impl Coupling {
             converged: true,
             skipped_structure: false,
         };
+        if self.cfg.rebuild_mapping && self.is_coupled() {
+            self.rebuild_mapping()?;
+        }
         if !self.is_coupled() {
             if let Some(f) = self.fluid.as_mut() {
                 Self::advance_side(f, window, 0, t, dt, vec![])?;
             }
             if let Some(s) = self.structure.as_mut() {
-                Self::advance_side(s, window, 0, t, dt, vec![])?;
+                // A structure alone: its scene loads only (zero interface force).
+                let zero = vec![0.0; 3 * s.reply.mesh.len()];
+                Self::advance_side(s, window, 0, t, dt, vec![Field::new("force", 3, zero)])?;
             }
         } else {
             match self.cfg.scheme {
@@ -667,6 +683,41 @@ impl Coupling {
         self.window += 1;
         self.t = t + dt;
         Ok(report)
+    }
+
+    /// `rebuild_mapping`: the KFBI matrix built again on the deformed
+    /// interface: nodes at reference + accepted displacement, particles at
+    /// reference + their displacement mapped with the current matrix
+    /// (normals and areas as in the reference; the deflections are small).
+    fn rebuild_mapping(&mut self) -> Result<(), CouplingError> {
+        let (Some(f), Some(s), Some(map)) = (&self.fluid, &self.structure, &self.map) else {
+            return Ok(());
+        };
+        let (fm, sm) = (&f.reply.mesh, &s.reply.mesh);
+        let mut pd = Vec::new();
+        map.nodes_to_particles(&self.d, &mut pd)?;
+        let shift = |pts: &[[f64; 3]], d: &[f64]| -> Vec<[f64; 3]> {
+            pts.iter()
+                .enumerate()
+                .map(|(k, p)| [p[0] + d[3 * k], p[1] + d[3 * k + 1], p[2] + d[3 * k + 2]])
+                .collect()
+        };
+        let points = shift(&fm.points, &pd);
+        let nodes = shift(&sm.points, &self.d);
+        let patches = Patches {
+            points: &points,
+            normals: &fm.normals,
+            areas: &fm.areas,
+            dim: self.map_dim,
+        };
+        self.map = Some(Kfbi::with_patches(
+            patches,
+            &nodes,
+            self.map_radius,
+            self.cfg.subsamples,
+        )?);
+        self.mapping_rebuilds += 1;
+        Ok(())
     }
 
     fn predictor(&self, dt: f64) -> Vec<f64> {

@@ -149,6 +149,15 @@ pub struct PpeSpec {
     /// "jacobi" (default) or "block_ic0".
     #[serde(default = "d_pre")]
     pub preconditioner: Preconditioner,
+    /// Rows only for particles with an unknown pressure (default true).
+    /// `false` gives free-surface, spilled and isolated particles an
+    /// identity row (P = 0) too, only to measure what the compaction saves.
+    #[serde(default = "d_true_ppe")]
+    pub compact_rows: bool,
+}
+
+fn d_true_ppe() -> bool {
+    true
 }
 
 fn d_gamma() -> f64 {
@@ -179,6 +188,7 @@ impl Default for PpeSpec {
             tolerance: d_tol(),
             max_iterations: d_maxit(),
             preconditioner: d_pre(),
+            compact_rows: true,
         }
     }
 }

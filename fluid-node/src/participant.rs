@@ -289,6 +289,7 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
         .map_err(numerical)?;
     let pressure = fluid.interface_pressure();
     let probes = fluid.probe_values();
+    let (ke, pe) = energies(fluid);
     Ok(AdvanceReply {
         version: PROTOCOL_VERSION,
         fields: vec![Field::new("pressure", 1, pressure)],
@@ -306,6 +307,34 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             ),
             ("ppe_iterations_max".into(), maxit as f64),
             ("ppe_unconverged_steps".into(), unconverged as f64),
+            ("kinetic_energy".into(), ke),
+            ("potential_energy".into(), pe),
         ],
     })
+}
+
+/// Kinetic and potential energy of the fluid particles, J (per metre of
+/// depth in 2D): particle mass ρ l0^dim, potential energy −m g·x measured
+/// from the tank bottom's inner face. Parked spilled water (below the
+/// bottom) counts with its negative height, so a run that loses water only
+/// loses energy. Summed in particle order (reproducible bits).
+pub fn energies(fluid: &Fluid) -> (f64, f64) {
+    let s = fluid.state();
+    let p = &fluid.params;
+    let m = p.rho * p.l0.powi(p.dim as i32);
+    // The vertical axis is the one gravity acts along (largest |g_k|).
+    let k = (0..3)
+        .max_by(|&a, &b| p.g[a].abs().total_cmp(&p.g[b].abs()))
+        .unwrap_or(2);
+    let base = if p.g[k] <= 0.0 { p.lo[k] } else { p.hi[k] };
+    (0..s.pos.len())
+        .filter(|&i| s.kind[i] == Kind::Fluid)
+        .map(|i| {
+            let v = &s.vel[i];
+            (
+                0.5 * m * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]),
+                -m * p.g[k] * (s.pos[i][k] - base),
+            )
+        })
+        .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1))
 }

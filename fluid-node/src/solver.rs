@@ -81,6 +81,7 @@ pub struct Params {
     pub tol: f64,
     pub max_iter: u32,
     pub preconditioner: Preconditioner,
+    pub compact_rows: bool,
     pub beta: f64,
     pub beta_upper: f64,
     pub alpha: f64,
@@ -236,6 +237,7 @@ impl Fluid {
             tol: f.ppe.tolerance,
             max_iter: f.ppe.max_iterations,
             preconditioner: f.ppe.preconditioner,
+            compact_rows: f.ppe.compact_rows,
             beta: f.surface.beta,
             beta_upper: f.surface.beta_upper,
             alpha: f.surface.alpha,
@@ -656,8 +658,9 @@ impl Fluid {
         // 4. Assemble −∇² (eq. 4) over PPE rows; Dirichlet P = 0 on the surface.
         sc.row_of.resize(n, NONE);
         let mut rows = 0u32;
+        let compact = p.compact_rows;
         for i in 0..n {
-            if sc.surface[i] == 0 {
+            if sc.surface[i] == 0 || (!compact && sc.surface[i] == 1) {
                 sc.row_of[i] = rows;
                 rows += 1;
             } else {
@@ -703,6 +706,13 @@ impl Fluid {
                     let mut dg = Vec::new();
                     for i in i0..i1 {
                         if row_of[i] == NONE {
+                            continue;
+                        }
+                        if surface[i] != 0 {
+                            // Not compacted (`compact_rows = false`): an
+                            // identity row with P = 0.
+                            ch.start.push(ch.col.len() as u32);
+                            dg.push((1.0, 0.0, 0.0));
                             continue;
                         }
                         let pi = pstar[i];

@@ -481,3 +481,31 @@ fn participant_moves_the_patch_and_returns_pressure() {
     bad.fields[0].values.pop();
     assert!(p.advance(&bad).is_err());
 }
+
+/// `ppe.compact_rows = false` (identity rows for the P = 0 particles, only
+/// to measure what the compaction saves) solves the same PPE: after 40
+/// steps of the 2D dam break (a free surface moving fast) every pressure
+/// agrees with the compacted run's within 1e-3 of ρgH (the CG stops at a
+/// relative residual of 1e-6; the two sums differ in rounding only).
+#[test]
+fn uncompacted_ppe_rows_give_the_same_pressures() {
+    let run = |compact: &str| {
+        let mut f = fluid(DAM_2D, &["fluid.spacing=0.01", compact]);
+        f.advance_to(0.004, None, |_| {}).unwrap();
+        f.state().pressure.clone()
+    };
+    let a = run("fluid.ppe.compact_rows=true");
+    let b = run("fluid.ppe.compact_rows=false");
+    assert_eq!(a.len(), b.len());
+    let scale = 1000.0 * 9.81 * 0.2;
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-3 * scale,
+        "largest pressure difference {worst} Pa"
+    );
+    assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
+}

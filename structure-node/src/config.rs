@@ -196,6 +196,24 @@ pub struct StructureSection {
     /// Applied loads (structure-only scenes; the coupler's forces add to them).
     #[serde(default)]
     pub load: Vec<LoadSpec>,
+    /// Threads of the two triangular solves of a step: 1, or 2 (default) to
+    /// solve the two independent halves of the elimination tree at once.
+    /// The structure solves while the fluid waits for it, so the second core
+    /// is free then (60×60 plate, idle machine: 4.30 → 2.16 ms per step).
+    #[serde(default = "two")]
+    pub solve_threads: usize,
+    /// Factorize K̄ (eq. 12) once and reuse it for every step of the same dt
+    /// (default true). `false` refactorizes at every step: only to measure
+    /// what the reuse saves (issue 6); the results agree to rounding.
+    #[serde(default = "yes")]
+    pub reuse_factorization: bool,
+}
+
+fn two() -> usize {
+    2
+}
+fn yes() -> bool {
+    true
 }
 
 fn nu_default() -> f64 {
@@ -328,6 +346,9 @@ impl StructureSection {
                     format!("must be a non-negative number, got {v}"),
                 ));
             }
+        }
+        if !(1..=2).contains(&self.solve_threads) {
+            return Err(doc.invalid("structure.solve_threads", "must be 1 or 2"));
         }
         if !(self.newmark_gamma > 0.0 && self.newmark_gamma < 1.0) {
             return Err(doc.invalid("structure.newmark_gamma", "must lie in (0, 1) (eq. 9)"));

@@ -356,6 +356,9 @@ pub struct Newmark {
     rhs: Vec<f64>,
     /// Number of numeric factorizations done (diagnostics).
     pub factorizations: usize,
+    /// Refactorize at every step even when dt is unchanged (only to measure
+    /// what the reuse saves). Default false.
+    pub refactor_every_step: bool,
 }
 
 impl Newmark {
@@ -374,6 +377,7 @@ impl Newmark {
             q: vec![0.0; n],
             rhs: vec![0.0; n],
             factorizations: 0,
+            refactor_every_step: false,
         })
     }
 
@@ -470,6 +474,9 @@ impl Newmark {
             Some(f) if (dt - f).abs() <= 1e-12 * f => f,
             _ => dt,
         };
+        if self.refactor_every_step {
+            self.factored_dt = None;
+        }
         self.prepare(model, dt)?;
         let c = coef(&self.params, dt).a;
         let (al1, al2) = (self.params.alpha1, self.params.alpha2);

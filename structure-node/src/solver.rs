@@ -50,7 +50,11 @@ impl Solver {
             alpha1: st.rayleigh_alpha1,
             alpha2: st.rayleigh_alpha2,
         };
-        let newmark = Newmark::new(&model, params)?;
+        let mut newmark = Newmark::new(&model, params)?;
+        newmark.refactor_every_step = !st.reuse_factorization;
+        if st.solve_threads >= 2 {
+            newmark.set_solve_parallelism(faer::Par::rayon(2));
+        }
         let mut probes = Vec::new();
         for (i, p) in scene.probe.iter().enumerate() {
             if p.kind.is_structure() {
