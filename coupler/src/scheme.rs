@@ -838,7 +838,11 @@ impl Coupling {
             // velocities count through their Δt-scaled share only.
             let r: Vec<f64> = xt.iter().zip(&x).map(|(a, b)| a - b).collect();
             let rn = norm(&r);
-            let xn = norm(&xt);
+            // Relative to the larger of |x̃| and |x|: a structure that comes
+            // back at rest (x̃ = 0: the fluid pushed nothing, e.g. every
+            // interface pressure clamped to 0) from a moved wall (x ≠ 0) is
+            // not converged (dividing by |x̃| alone made it rel = 0).
+            let xn = norm(&xt).max(norm(&x));
             let rel = if xn > 0.0 { rn / xn } else { 0.0 };
             k += 1;
             let converged = rel < self.cfg.tolerance || rn <= self.cfg.abs_tolerance;

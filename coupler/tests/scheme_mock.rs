@@ -111,6 +111,8 @@ struct AddedMassFluid {
     area: f64,
     p0: f64,
     mu: f64,
+    /// Clamp negative pressures to 0 (as the MPS fluid does).
+    clamp: bool,
     v_start: Vec<f64>,
     v_ck: Vec<f64>,
     v_end: Vec<f64>,
@@ -153,7 +155,12 @@ impl Participant for AddedMassFluid {
         let p: Vec<f64> = (0..self.points.len())
             .map(|i| {
                 let a = (v.values[3 * i + 2] - self.v_start[i]) / req.dt;
-                self.p0 - self.mu * a
+                let p = self.p0 - self.mu * a;
+                if self.clamp {
+                    p.max(0.0)
+                } else {
+                    p
+                }
             })
             .collect();
         self.v_end = (0..self.points.len())
@@ -186,6 +193,15 @@ impl Participant for AddedMassFluid {
 
 /// A 1 m × 1 m wall: particles every 0.05 m (cell centres), nodes every 0.2 m.
 fn build(mu: f64, c: f64, cfg: CouplingConfig) -> Result<(Coupling, f64, usize), CouplingError> {
+    build_with(mu, c, false, cfg)
+}
+
+fn build_with(
+    mu: f64,
+    c: f64,
+    clamp: bool,
+    cfg: CouplingConfig,
+) -> Result<(Coupling, f64, usize), CouplingError> {
     let mut particles = Vec::new();
     for i in 0..20 {
         for j in 0..20 {
@@ -208,6 +224,7 @@ fn build(mu: f64, c: f64, cfg: CouplingConfig) -> Result<(Coupling, f64, usize),
         area: 0.05 * 0.05,
         p0: 1000.0,
         mu,
+        clamp,
     };
     let structure = Oscillators {
         s: vec![[0.0; 3]; n],
@@ -364,4 +381,34 @@ fn windows_before_an_output_time_are_even_not_slivers() {
         .fold((f64::MAX, 0.0f64), |a, &w| (a.0.min(w), a.1.max(w)));
     assert!(hi <= 9e-4 * (1.0 + 1e-9), "{windows:?}");
     assert!(lo > 0.8 * hi, "uneven windows {windows:?}");
+}
+
+/// A light wall under a clamping fluid: the first iterate pushes the wall
+/// so hard that the added-mass suction exceeds p0 and every pressure is
+/// clamped to 0, so the structure comes back at rest (x̃ = 0) from a moved
+/// wall (x ≠ 0). That is not a converged window (a relative residual over
+/// |x̃| alone read 0 there and accepted the wall at rest under 1000 Pa).
+/// (μ = 2000 kg/m² of added mass against 36 kg/m² of wall.) The clamp is
+/// inactive at the true fixed point (p = p0 m/(m + μ a_n) > 0
+/// per node), which the implicit scheme must reach: the accepted wall moves
+/// and the pressure force it feels is positive.
+#[test]
+fn a_structure_back_at_rest_from_a_moved_wall_is_not_converged() {
+    let mut cfg = cfg(SchemeKind::Implicit, AccelerationKind::Aitken);
+    cfg.tolerance = 1e-6;
+    cfg.max_iterations = 200;
+    let (mut c, _, _) = build_with(2000.0, 0.0, true, cfg).unwrap();
+    let r = c.step(1e-3).unwrap();
+    let moved: f64 = c.interface_displacement().iter().map(|x| x.abs()).sum();
+    eprintln!(
+        "iterations {}, residual {:.3e}, Σ|d| = {moved:.3e}",
+        r.iterations, r.residual
+    );
+    assert!(r.converged);
+    assert!(moved > 0.0, "window accepted with the wall at rest");
+    assert!(
+        r.iterations > 2,
+        "accepted after {} iterations",
+        r.iterations
+    );
 }
