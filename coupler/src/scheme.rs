@@ -845,6 +845,15 @@ impl Coupling {
             let xn = norm(&xt).max(norm(&x));
             let rel = if xn > 0.0 { rn / xn } else { 0.0 };
             k += 1;
+            tracing::debug!(
+                window = self.window,
+                iteration = k,
+                residual = rel,
+                x = norm(&x),
+                x_tilde = norm(&xt),
+                force = norm(&self.forces),
+                "implicit iteration"
+            );
             let converged = rel < self.cfg.tolerance || rn <= self.cfg.abs_tolerance;
             if k >= self.cfg.min_iterations && converged {
                 report.iterations = k;

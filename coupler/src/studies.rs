@@ -384,7 +384,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
     let t_wall = 0.005;
     let _ = writeln!(
         md,
-        "\n### Structure-to-fluid mass ratio: `hydrostatic-2d-elastic-wall.toml`, wall 5 mm thick, E = 5e8 Pa, no damping, 0.2 s (400 windows)\n\nMass ratio μ = ρ_s t / (ρ_f H) with H = {h_water} m of water. Explicit \"converges\" when it completes with bounded energy and its largest deflection is within 5 % of the Aitken run's at the same μ. Implicit: tolerance 1e-4, at most 200 iterations per window.\n"
+        "\n### Structure-to-fluid mass ratio: `hydrostatic-2d-elastic-wall.toml`, wall 5 mm thick, E = 5e9 Pa (static deflection ≈ 0.4 mm = 0.04 l0), no damping, 0.2 s (400 windows)\n\nMass ratio μ = ρ_s t / (ρ_f H) with H = {h_water} m of water. Explicit \"converges\" when it completes with bounded energy and its largest deflection is within 5 % of the Aitken run's at the same μ. Implicit: tolerance 1e-4, at most 200 iterations per window.\n"
     );
     let mut t = Table::new(&[
         "ρ_s (kg/m³)",
@@ -398,13 +398,13 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
     ]);
     let base_mr = [
         "structure.thickness=0.005",
-        "structure.youngs_modulus=5e8",
+        "structure.youngs_modulus=5e9",
         "structure.rayleigh_alpha1=0",
         "run.end_time=0.2",
         "coupling.max_iterations=200",
         "coupling.tolerance=1e-4",
     ];
-    let mut explicit_ok: Vec<(f64, bool, f64, f64)> = Vec::new();
+    let mut explicit_ok: Vec<(f64, bool, String, String)> = Vec::new();
     for rho in [
         250.0, 500.0, 1000.0, 2000.0, 4000.0, 8000.0, 16000.0, 32000.0, 128000.0,
     ] {
@@ -450,36 +450,35 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             && ai.ok
             && ex.energy_ratio() <= FLUID_ENERGY_BOUND
             && ((ex.max_deflection - ai.max_deflection) / ai.max_deflection).abs() <= 0.05;
-        explicit_ok.push((mu, agree, ai.mean_it, iq.mean_it));
+        let it = |o: &Outcome| {
+            if o.ok {
+                format!("{:.2}", o.mean_it)
+            } else {
+                format!("stops at t = {:.3} s", o.t_end)
+            }
+        };
+        explicit_ok.push((mu, agree, it(ai), it(iq)));
     }
     md.push_str(&t.md);
     std::fs::write(out.join("bench-stability-mass-ratio.csv"), &t.csv).map_err(io_err(out))?;
     // The smallest μ from which the explicit scheme converges at every larger μ tried.
-    let mut smallest = None;
-    for &(mu, ok, ai, iq) in explicit_ok.iter().rev() {
-        if ok {
-            smallest = Some((mu, ai, iq));
+    let mut smallest: Option<&(f64, bool, String, String)> = None;
+    for x in explicit_ok.iter().rev() {
+        if x.1 {
+            smallest = Some(x);
         } else {
             break;
         }
     }
-    let below = smallest.and_then(|(mu, ..)| {
-        explicit_ok
-            .iter()
-            .rev()
-            .find(|x| x.0 < mu)
-            .map(|x| (x.0, x.2, x.3))
-    });
+    let below = smallest.and_then(|s| explicit_ok.iter().rev().find(|x| x.0 < s.0));
     let _ = writeln!(
         limits,
         "- Coupling (flexible wall on a resting tank): the explicit scheme converges down to μ = {}; {}",
-        smallest.map_or("none of the ratios tried".into(), |(mu, ..)| format!(
-            "{mu:.4} (implicit there: Aitken {:.2}, IQN-ILS {:.2} iterations per window)",
-            smallest.map_or(f64::NAN, |s| s.1),
-            smallest.map_or(f64::NAN, |s| s.2)
+        smallest.map_or("none of the ratios tried".into(), |(mu, _, ai, iq)| format!(
+            "{mu:.4} (implicit there, mean iterations per window: Aitken {ai}, IQN-ILS {iq})"
         )),
-        below.map_or("".to_string(), |(mu, ai, iq)| format!(
-            "below it, at μ = {mu:.4}, it does not, and the implicit scheme needs {ai:.2} (Aitken) and {iq:.2} (IQN-ILS) iterations per window."
+        below.map_or("".to_string(), |(mu, _, ai, iq)| format!(
+            "below it, at μ = {mu:.4}, it does not; the implicit scheme there: Aitken {ai}, IQN-ILS {iq}."
         )),
     );
 
@@ -507,7 +506,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             sets(&["structure.youngs_modulus=1e13"]),
         ),
         (
-            "3D dam break, flexible wall (E = 1e8 Pa, 1 mm deflections), 1 s",
+            "3D dam break, flexible wall (E = 1e8 Pa, first mode ≈ 8.5 Hz), 1 s",
             "default-elastic-small.toml",
             sets(&["structure.youngs_modulus=1e8"]),
         ),

@@ -32,7 +32,11 @@ edges = { u_min = "clamped", u_max = "clamped", v_min = "clamped", v_max = "clam
 "#;
 
 fn model() -> Model {
-    let doc = SceneDoc::from_text("bench.toml", SCENE, &[]).expect("scene");
+    model_with(&[])
+}
+
+fn model_with(sets: &[String]) -> Model {
+    let doc = SceneDoc::from_text("bench.toml", SCENE, sets).expect("scene");
     let (s, frame) = parse_scene(&doc).expect("valid scene");
     Model::new(&s.structure, frame).expect("model")
 }
@@ -91,6 +95,34 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.bench_function("assemble", |b| b.iter(model));
+    g.finish();
+
+    // The same plate with the 12-DOF ACM element (3 DOF per node, 10,443
+    // free DOFs: the issue's "about 11k DOF"), far less accurate per DOF
+    // (structure-node/README.md), for the step target.
+    let acm = model_with(&["structure.element=\"acm\"".to_string()]);
+    let mut g = c.benchmark_group("plate60_acm");
+    g.sample_size(50);
+    for (name, par) in [
+        ("newmark_step", Par::Seq),
+        ("newmark_step_2threads", Par::rayon(2)),
+    ] {
+        let mut nm = Newmark::new(&acm, NewmarkParams::default()).expect("newmark");
+        nm.set_solve_parallelism(par);
+        nm.prepare(&acm, 1e-3).expect("factorize");
+        if name == "newmark_step" {
+            eprintln!(
+                "60x60 clamped ACM plate: {} free DOFs, nnz(K) = {}",
+                acm.nfree,
+                acm.k.len()
+            );
+        }
+        let fa = acm.point_vector([1.0, 1.0, 0.0], 10.0);
+        let mut st = State::zeros(acm.nfree);
+        g.bench_function(name, |b| {
+            b.iter(|| nm.step(&acm, &mut st, black_box(&fa), 1e-3).expect("step"))
+        });
+    }
     g.finish();
 }
 
