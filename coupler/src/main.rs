@@ -50,6 +50,9 @@ enum Cmd {
         /// Extra overrides for every case.
         #[arg(long = "set", value_name = "KEY=VALUE")]
         sets: Vec<String>,
+        /// `skip`: run every case this many times and report the median wall time.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
     },
     /// Render a particle snapshot (`fluid_NNNNN.vtp`) as a side view PNG coloured by pressure.
     Render {
@@ -161,6 +164,7 @@ fn main() -> ExitCode {
             scene,
             out,
             sets,
+            repeat,
         } => match study.as_str() {
             "coupling" => coupler::bench::coupling(scene.as_deref(), &out, &sets)
                 .map(|md| {
@@ -174,7 +178,7 @@ fn main() -> ExitCode {
                     ExitCode::SUCCESS
                 })
                 .map_err(anyhow::Error::from),
-            "skip" => coupler::studies::skip(&out, &sets)
+            "skip" => coupler::studies::skip(&out, &sets, repeat)
                 .map(|md| {
                     print!("{md}");
                     ExitCode::SUCCESS

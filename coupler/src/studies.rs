@@ -536,8 +536,9 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
 
 /// What skipping saves, on the embedded default scene; writes
 /// `bench-skip.{md,csv,png}` into `out` and returns the Markdown.
-pub fn skip(out: &Path, extra: &[String]) -> Result<String, PlotError> {
+pub fn skip(out: &Path, extra: &[String], repeat: usize) -> Result<String, PlotError> {
     let mut r = Runner::new(out, extra)?;
+    let repeat = repeat.max(1);
     let scene = "default-elastic-small.toml";
     let cases: Vec<(&str, Vec<String>, &str)> = vec![
         ("everything on (defaults)", vec![], "–"),
@@ -572,9 +573,22 @@ pub fn skip(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             "exact to rounding",
         ),
     ];
-    let mut outs = Vec::new();
-    for (label, s, _) in &cases {
-        outs.push(r.run(label, scene, s)?);
+    // Each case `repeat` times in turn (the machine is shared): the wall
+    // time is the median, the other figures the last run's (the runs are
+    // deterministic for a thread count, so every repeat gives the same bits).
+    let mut walls: Vec<Vec<f64>> = vec![Vec::new(); cases.len()];
+    let mut outs: Vec<Outcome> = vec![Outcome::default(); cases.len()];
+    for _ in 0..repeat {
+        r.k = 0;
+        for (k, (label, s, _)) in cases.iter().enumerate() {
+            let o = r.run(label, scene, s)?;
+            walls[k].push(o.wall_s);
+            outs[k] = o;
+        }
+    }
+    for (o, w) in outs.iter_mut().zip(&mut walls) {
+        w.sort_by(f64::total_cmp);
+        o.wall_s = w[w.len() / 2];
     }
     let base = outs[0].clone();
     let same_probes = |k: usize| -> bool {
@@ -586,7 +600,7 @@ pub fn skip(out: &Path, extra: &[String]) -> Result<String, PlotError> {
         "configuration",
         "result",
         "windows",
-        "wall s",
+        "wall s (median)",
         "time saved by the default",
         "peak deflection (m)",
         "Δ deflection",

@@ -235,22 +235,30 @@ fn broken_scene_is_refused_naming_the_key() {
     );
 }
 
-/// `coupler run` with no scene runs the embedded default (here cut short).
+/// `coupler run` with no scene runs the embedded default to its end (1.0 s,
+/// README's first command): it once stopped at t = 0.872 s on a window
+/// without a fixed point, which a run cut short did not see.
 #[test]
 fn default_scene_runs() {
     let out = scratch("default");
     let o = run_with_limit(
         Command::new(bin("coupler"))
             .args(["run", "--out"])
-            .arg(&out)
-            .args(["--set", "run.end_time=0.05"]),
-        Duration::from_secs(180),
+            .arg(&out),
+        Duration::from_secs(900),
     );
     assert!(o.status.success(), "{}", describe(&o));
     let s = summary(&out);
     assert_eq!(s["status"], "ok");
     assert_eq!(s["name"], "default-elastic-small");
     assert!(out.join("fluid.pvd").exists() && out.join("structure.pvd").exists());
+    assert!(
+        (s["t_end"].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-9,
+        "{s}"
+    );
+    for png in ["pressure.png", "displacement.png", "iterations.png"] {
+        assert!(out.join(png).exists(), "{png} missing");
+    }
 }
 
 /// Start coupler + both nodes by hand (attach mode) on a fresh run id.
