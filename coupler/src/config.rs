@@ -48,8 +48,8 @@ pub struct CouplingConfig {
     /// Constant relaxation factor, or the first factor of Aitken / IQN-ILS. Default 0.5.
     #[serde(default = "d_relax")]
     pub relaxation: f64,
-    /// Relative residual |x̃ − x| / |x̃| of the interface state
-    /// x = [d; v·Δt] for convergence. Default 1e-4.
+    /// Relative residual |x̃ − x| / |x̃| (over |x| when x̃ = 0) of the
+    /// interface state x = [d; v·Δt] for convergence. Default 1e-4.
     #[serde(default = "d_tol")]
     pub tolerance: f64,
     /// Absolute residual (m) below which a window is converged whatever the

@@ -41,7 +41,7 @@ enum Cmd {
         /// Study: `coupling`, `stability` (stress tests and the limits
         /// found) or `skip` (each saving switched off, on the default scene).
         study: String,
-        /// Scene (default: the embedded small elastic dam break).
+        /// `coupling`: the scene (default: the embedded small elastic dam break).
         #[arg(long)]
         scene: Option<PathBuf>,
         /// Output directory.
@@ -166,6 +166,12 @@ fn main() -> ExitCode {
             sets,
             repeat,
         } => match study.as_str() {
+            "stability" | "skip" if scene.is_some() => Err(anyhow::anyhow!(
+                "`--scene` applies to the `coupling` study only (`{study}` runs its own shipped scenes)"
+            )),
+            s if s != "skip" && repeat != 1 => Err(anyhow::anyhow!(
+                "`--repeat` applies to the `skip` study only"
+            )),
             "coupling" => coupler::bench::coupling(scene.as_deref(), &out, &sets)
                 .map(|md| {
                     print!("{md}");

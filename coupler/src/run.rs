@@ -39,6 +39,13 @@ struct RestartMeta {
     k_out: u64,
     fluid_pvd: Vec<(f64, String)>,
     structure_pvd: Vec<(f64, String)>,
+    /// Largest von Mises stress and the energies up to the checkpoint (so a
+    /// resumed run's summary.json covers the whole run). Absent in restart
+    /// files written before session 3.
+    #[serde(default)]
+    max_vm: Option<(f64, f64, [f64; 3])>,
+    #[serde(default)]
+    energy: EnergyTrack,
 }
 
 const RESTART_VERSION: u32 = 1;
@@ -92,7 +99,7 @@ struct Outputs {
 /// Energies over the run, from the participants' `kinetic_energy`,
 /// `potential_energy` and `strain_energy` stats after every window (for the
 /// stability study: a blow-up shows as energy growing beyond its start).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
 struct EnergyTrack {
     /// Fluid kinetic + potential energy after the first window, J.
     fluid_first: Option<f64>,
@@ -218,8 +225,8 @@ impl Outputs {
             structure_vtk: vtk
                 .then(|| PvdSeries::resume(dir, "structure", meta.structure_pvd.clone())),
             dir: Some(dir.to_path_buf()),
-            max_vm: None,
-            energy: EnergyTrack::default(),
+            max_vm: meta.max_vm,
+            energy: meta.energy.clone(),
         })
     }
 
@@ -392,6 +399,7 @@ pub fn run_with_reattach(
         "max_iterations": c.max_iterations_seen,
         "unconverged_windows": c.unconverged_windows,
         "skipped_structure_windows": c.skipped_windows,
+        "mapping_rebuilds": c.mapping_rebuilds,
         "coupled": c.is_coupled(),
         "reattached": recoveries,
         "probes": out.probes.stats_json(),
@@ -559,9 +567,12 @@ fn recover(
         let restored = c.reconfigure().and_then(|()| load_checkpoint(c, &dir));
         match restored {
             Ok(meta) => {
-                let max_vm = out.max_vm;
+                let (max_vm, energy) = (out.max_vm, out.energy.clone());
                 *out = Outputs::resume(&dir, c.probe_names(), &meta, opts.vtk)?;
+                // The windows rolled back are repeated bit for bit: the
+                // extremes seen so far stay valid.
                 out.max_vm = max_vm;
+                out.energy = energy;
                 let eps = 1e-9 * opts.output_interval;
                 rows.retain(|(tr, _)| *tr <= meta.coupler.t + eps);
                 tracing::warn!(
@@ -633,6 +644,8 @@ fn save_checkpoint(
             .as_ref()
             .map(|s| s.entries().to_vec())
             .unwrap_or_default(),
+        max_vm: out.max_vm,
+        energy: out.energy.clone(),
     };
     let bytes = rmp_serde::to_vec_named(&meta).map_err(std::io::Error::other)?;
     std::fs::write(tmp.join("coupler.state"), bytes)?;

@@ -139,6 +139,10 @@ pub struct Coupling {
     fluid: Option<Side>,
     structure: Option<Side>,
     map: Option<Kfbi>,
+    /// The matrix on the reference geometry (`rebuild_mapping` moves the
+    /// particles with it, so the rebuilt matrix depends on `d` alone and a
+    /// restart rebuilds the same one).
+    map_ref: Option<Kfbi>,
     /// The mapping's radius and dimension (kept for `rebuild_mapping`).
     map_radius: f64,
     map_dim: usize,
@@ -345,6 +349,11 @@ impl Coupling {
         Ok(Self {
             fluid,
             structure,
+            map_ref: if cfg.rebuild_mapping {
+                map.clone()
+            } else {
+                None
+            },
             map,
             map_radius,
             map_dim,
@@ -687,10 +696,10 @@ impl Coupling {
 
     /// `rebuild_mapping`: the KFBI matrix built again on the deformed
     /// interface: nodes at reference + accepted displacement, particles at
-    /// reference + their displacement mapped with the current matrix
+    /// reference + their displacement mapped with the reference matrix
     /// (normals and areas as in the reference; the deflections are small).
     fn rebuild_mapping(&mut self) -> Result<(), CouplingError> {
-        let (Some(f), Some(s), Some(map)) = (&self.fluid, &self.structure, &self.map) else {
+        let (Some(f), Some(s), Some(map)) = (&self.fluid, &self.structure, &self.map_ref) else {
             return Ok(());
         };
         let (fm, sm) = (&f.reply.mesh, &s.reply.mesh);
@@ -838,11 +847,12 @@ impl Coupling {
             // velocities count through their Δt-scaled share only.
             let r: Vec<f64> = xt.iter().zip(&x).map(|(a, b)| a - b).collect();
             let rn = norm(&r);
-            // Relative to the larger of |x̃| and |x|: a structure that comes
-            // back at rest (x̃ = 0: the fluid pushed nothing, e.g. every
-            // interface pressure clamped to 0) from a moved wall (x ≠ 0) is
-            // not converged (dividing by |x̃| alone made it rel = 0).
-            let xn = norm(&xt).max(norm(&x));
+            // Relative to |x̃|, or to |x| when x̃ = 0: a structure that comes
+            // back at rest (the fluid pushed nothing, e.g. every interface
+            // pressure clamped to 0) from a moved wall (x ≠ 0) is not
+            // converged (rel = 0 there before session 3).
+            let xn = norm(&xt);
+            let xn = if xn > 0.0 { xn } else { norm(&x) };
             let rel = if xn > 0.0 { rn / xn } else { 0.0 };
             k += 1;
             tracing::debug!(
@@ -968,12 +978,16 @@ impl Coupling {
             .flatten()
         {
             let r = side.p.finalize().map_err(side.err("finalize", window, t))?;
-            let prefix = side.role.as_str();
-            out.extend(
-                r.summary
-                    .into_iter()
-                    .map(|(k, v)| (format!("{prefix}_{k}"), v)),
-            );
+            // Keys get the role as prefix unless they carry it already
+            // (`structure_dofs`, not `structure_structure_dofs`).
+            let prefix = format!("{}_", side.role.as_str());
+            out.extend(r.summary.into_iter().map(|(k, v)| {
+                if k.starts_with(&prefix) {
+                    (k, v)
+                } else {
+                    (format!("{prefix}{k}"), v)
+                }
+            }));
         }
         Ok(out)
     }

@@ -73,6 +73,7 @@ struct Outcome {
     steps: f64,
     fluid_e_first: f64,
     fluid_e_max: f64,
+    fluid_ke_max: f64,
     /// Largest |displacement| over the displacement probes, m.
     max_deflection: f64,
     first_peak_pa: f64,
@@ -83,6 +84,9 @@ struct Outcome {
 impl Outcome {
     fn energy_ratio(&self) -> f64 {
         self.fluid_e_max / self.fluid_e_first
+    }
+    fn kinetic_ratio(&self) -> f64 {
+        self.fluid_ke_max / self.fluid_e_first
     }
     fn status(&self) -> String {
         if self.ok {
@@ -184,6 +188,7 @@ impl Runner {
             steps: f(&summary["fluid_steps"]),
             fluid_e_first: f(&summary["energy"]["fluid_first_window"]),
             fluid_e_max: f(&summary["energy"]["fluid_max"]["value"]),
+            fluid_ke_max: f(&summary["energy"]["fluid_max_kinetic"]["value"]),
             max_deflection: f64::NAN,
             first_peak_pa: f64::NAN,
             probes: summary["probes"].clone(),
@@ -261,12 +266,15 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
         "steps",
         "wall s",
         "E_max / E_1",
+        "KE_max / E_1",
         "bounded",
     ]);
+    // Windows of 0.016 s: a whole number of every fixed step tried (no
+    // shortened last step, which would change γ of eq. 6).
     let base2d = [
         "fluid.spacing=0.005",
         "run.end_time=2.0",
-        "run.output_interval=0.01",
+        "run.output_interval=0.016",
     ];
     let mut best_fixed: Option<f64> = None;
     let mut first_fixed_fail: Option<f64> = None;
@@ -286,11 +294,13 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             fmt_f(o.steps, 0),
             fmt_f(o.wall_s, 1),
             fmt_f(o.energy_ratio(), 3),
+            fmt_f(o.kinetic_ratio(), 4),
             (if bounded { "yes" } else { "no" }).into(),
         ]);
     }
     let mut best_c: Option<f64> = None;
     let mut first_c_fail: Option<f64> = None;
+    let mut courant_later_ok: Vec<String> = Vec::new();
     for c in [0.1, 0.2, 0.3, 0.4, 0.5] {
         let mut s = sets(&base2d);
         s.push("fluid.dt=1e-3".into());
@@ -301,6 +311,8 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             best_c = Some(c);
         } else if !bounded && first_c_fail.is_none() {
             first_c_fail = Some(c);
+        } else if bounded {
+            courant_later_ok.push(c.to_string());
         }
         t.row(&[
             format!("Courant {c}, Δt ≤ 1e-3 s"),
@@ -308,18 +320,43 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             fmt_f(o.steps, 0),
             fmt_f(o.wall_s, 1),
             fmt_f(o.energy_ratio(), 3),
+            fmt_f(o.kinetic_ratio(), 4),
             (if bounded { "yes" } else { "no" }).into(),
         ]);
     }
     md.push_str(&t.md);
     std::fs::write(out.join("bench-stability-fluid-dt.csv"), &t.csv).map_err(io_err(out))?;
+    let upto = |best: Option<String>, fail: Option<String>, what: &str| match (best, fail) {
+        (Some(b), Some(f)) => {
+            format!("every {what} up to {b} completes with bounded energy; {f} does not")
+        }
+        (Some(b), None) => format!("every {what} tried completes with bounded energy, up to {b}"),
+        (None, Some(f)) => {
+            format!("already the smallest {what} tried, {f}, does not complete with bounded energy")
+        }
+        (None, None) => format!("no {what} tried"),
+    };
     let _ = writeln!(
         limits,
-        "- Fluid (2D dam break, a/20, 2.0 s): largest fixed step that completes with bounded energy: {} (the next, {}, does not); largest Courant number (Δt ≤ 1e-3 s): {} (the next, {}, does not).",
-        best_fixed.map_or("none of those tried".into(), |d| format!("{d:e} s")),
-        first_fixed_fail.map_or("none tried".into(), |d| format!("{d:e} s")),
-        best_c.map_or("none of those tried".into(), |c| c.to_string()),
-        first_c_fail.map_or("none tried".into(), |c| c.to_string()),
+        "- Fluid (2D dam break, a/20, 2.0 s): {}; {} (Δt ≤ 1e-3 s){}.",
+        upto(
+            best_fixed.map(|d| format!("{d:e} s")),
+            first_fixed_fail.map(|d| format!("{d:e} s")),
+            "fixed step"
+        ),
+        upto(
+            best_c.map(|c| c.to_string()),
+            first_c_fail.map(|c| c.to_string()),
+            "Courant number"
+        ),
+        if courant_later_ok.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; above the first failure, Courant {} complete again (the limit is not a clean threshold)",
+                courant_later_ok.join(", ")
+            )
+        },
     );
 
     // 2. Structure time step: the paper's §3.1 plate under a 10 N step load.
@@ -331,7 +368,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
     let t1 = 2.0 * std::f64::consts::PI / omega1;
     let _ = writeln!(
         md,
-        "\n### Structure time step: §3.1 plate (2 m, clamped, 20 × 20 BFS), 10 N step load, 400 steps each\n\nStatic centre deflection 0.00560 P a²/D = {w_static:.5e} m (Timoshenko); first period T1 = {t1:.4} s (λ² = 35.985).\n"
+        "\n### Structure time step: §3.1 plate (2 m, clamped, 20 × 20 BFS), 10 N step load, at least 400 steps and 2 s each\n\nStatic centre deflection 0.00560 P a²/D = {w_static:.5e} m (Timoshenko); first period T1 = {t1:.4} s (λ² = 35.985).\n"
     );
     let mut t = Table::new(&[
         "Δt (s)",
@@ -342,6 +379,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
         "bounded",
     ]);
     let mut best_s: Option<f64> = None;
+    let mut all_s = true;
     for dt in [1e-3_f64, 1e-2, 0.1, 1.0, 10.0, 50.0] {
         let end = (400.0 * dt).max(2.0);
         let s = vec![
@@ -360,6 +398,8 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
         let bounded = o.ok && mx <= 2.0 * STEP_LOAD_BOUND;
         if bounded {
             best_s = Some(dt);
+        } else {
+            all_s = false;
         }
         t.row(&[
             format!("{dt:e}"),
@@ -372,19 +412,27 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
     }
     md.push_str(&t.md);
     std::fs::write(out.join("bench-stability-structure-dt.csv"), &t.csv).map_err(io_err(out))?;
-    let _ = writeln!(
-        limits,
-        "- Structure (Newmark β = 1/4, γ = 1/2): bounded at every step tried, up to {} ({:.0} × T1); the average-acceleration scheme is unconditionally stable, so the step is limited by accuracy (the mean deflection column), not stability.",
-        best_s.map_or("none".into(), |d| format!("{d:e} s")),
-        best_s.map_or(f64::NAN, |d| d / t1),
-    );
+    if all_s {
+        let _ = writeln!(
+            limits,
+            "- Structure (Newmark β = 1/4, γ = 1/2): bounded at every step tried, up to {} ({:.0} × T1); the average-acceleration scheme is unconditionally stable, so the step is limited by accuracy (the mean deflection column), not stability.",
+            best_s.map_or("none".into(), |d| format!("{d:e} s")),
+            best_s.map_or(f64::NAN, |d| d / t1),
+        );
+    } else {
+        let _ = writeln!(
+            limits,
+            "- Structure (Newmark β = 1/4, γ = 1/2): NOT bounded at every step tried (see the table); the largest bounded step was {}.",
+            best_s.map_or("none".into(), |d| format!("{d:e} s")),
+        );
+    }
 
     // 3. Mass ratio: a flexible wall (beam) on a resting 2D tank, 0.1 s.
     let h_water = 0.2;
     let t_wall = 0.005;
     let _ = writeln!(
         md,
-        "\n### Structure-to-fluid mass ratio: `hydrostatic-2d-elastic-wall.toml`, wall 5 mm thick, E = 5e9 Pa (static deflection ≈ 0.4 mm = 0.04 l0), no damping, 0.2 s (400 windows)\n\nMass ratio μ = ρ_s t / (ρ_f H) with H = {h_water} m of water. Explicit \"converges\" when it completes with bounded energy and its largest deflection is within 5 % of the Aitken run's at the same μ. Implicit: tolerance 1e-4, at most 200 iterations per window.\n"
+        "\n### Structure-to-fluid mass ratio: `hydrostatic-2d-elastic-wall.toml`, wall 5 mm thick, E = 5e9 Pa (largest static deflection 0.226 mm = 0.023 l0, the beam under ρg(H − y); a load that appears at once overshoots to about twice that), no damping, 0.2 s (400 windows)\n\nMass ratio μ = ρ_s t / (ρ_f H) with H = {h_water} m of water. Explicit \"converges\" when it completes with bounded energy and its largest deflection is within 5 % of the Aitken run's at the same μ. Implicit: tolerance 1e-4, at most 200 iterations per window.\n"
     );
     let mut t = Table::new(&[
         "ρ_s (kg/m³)",
@@ -492,6 +540,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
         "wall s",
         "max |w| (m)",
         "E_max / E_1",
+        "KE_max / E_1",
         "bounded",
     ]);
     let long_cases: Vec<(&str, &str, Vec<String>)> = vec![
@@ -522,6 +571,7 @@ pub fn stability(out: &Path, extra: &[String]) -> Result<String, PlotError> {
             fmt_f(o.wall_s, 1),
             fmt_e(o.max_deflection),
             fmt_f(o.energy_ratio(), 3),
+            fmt_f(o.kinetic_ratio(), 5),
             (if bounded { "yes" } else { "no" }).into(),
         ]);
     }
@@ -588,7 +638,12 @@ pub fn skip(out: &Path, extra: &[String], repeat: usize) -> Result<String, PlotE
     }
     for (o, w) in outs.iter_mut().zip(&mut walls) {
         w.sort_by(f64::total_cmp);
-        o.wall_s = w[w.len() / 2];
+        let m = w.len() / 2;
+        o.wall_s = if w.len() % 2 == 1 {
+            w[m]
+        } else {
+            0.5 * (w[m - 1] + w[m])
+        };
     }
     let base = outs[0].clone();
     let same_probes = |k: usize| -> bool {
@@ -638,7 +693,7 @@ pub fn skip(out: &Path, extra: &[String], repeat: usize) -> Result<String, PlotE
             .into(),
             expected.to_string(),
         ]);
-        if o.wall_s.is_finite() {
+        if o.wall_s.is_finite() && dd.is_finite() {
             pts.push((
                 label.to_string(),
                 vec![(o.wall_s, dd.abs().max(1e-16).log10())],

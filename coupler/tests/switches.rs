@@ -12,7 +12,9 @@
 //! - Rebuilding the KFBI matrix every window on the deformed wall of the
 //!   resting tank changes the deflection by far less than its 5 %
 //!   agreement with the beam's analytic value (tests/hydrostatic_wall.rs):
-//!   the wall moves by ≈ 1e-5 m against a mapping radius of 0.03 m.
+//!   the wall moves by ≈ 2e-5 m against a mapping radius of 0.0375 m; the
+//!   matrix is rebuilt every window (counted in summary.json) and the
+//!   result does move (by rounding at least).
 
 use coupler::config::CouplingConfig;
 use coupler::run::{run, Quiet, RunOptions, RunResult};
@@ -70,14 +72,20 @@ fn structure_alone_stays_within_twice_the_static_deflection_and_refactorizing_ch
     let d = 40e9 * 1e-3f64.powi(3) / (12.0 * (1.0 - 0.09));
     let w_static = 0.00560 * 10.0 * 4.0 / d;
     let sets = ["run.end_time=0.5", "structure.elements=[20,20]"];
-    let a = series(&run_scene("plate-center-load.toml", &sets, false), "A");
+    let ra = run_scene("plate-center-load.toml", &sets, false);
+    assert_eq!(ra.summary["structure_factorizations"], 1.0);
+    let a = series(&ra, "A");
     let peak = a.iter().fold(0.0f64, |m, w| m.max(w.abs()));
     let ratio = peak / w_static;
     eprintln!("peak {peak:.5e} m = {ratio:.4} × static {w_static:.5e} m");
     assert!(ratio > 1.0 && ratio <= 2.0 * 1.02, "peak/static = {ratio}");
     let mut sets2 = sets.to_vec();
     sets2.push("structure.reuse_factorization=false");
-    let b = series(&run_scene("plate-center-load.toml", &sets2, false), "A");
+    let rb = run_scene("plate-center-load.toml", &sets2, false);
+    // One factorization per step (0.5 s at the scene's 1 ms).
+    let f = rb.summary["structure_factorizations"].as_f64().unwrap();
+    assert!(f >= 500.0, "{f} factorizations with reuse off");
+    let b = series(&rb, "A");
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert!((x - y).abs() <= 1e-9 * peak, "{x} vs {y}");
@@ -91,11 +99,16 @@ fn rebuilt_mapping_moves_the_resting_wall_by_far_less_than_its_tolerance() {
     let mut sets = base.to_vec();
     sets.push("coupling.rebuild_mapping=true");
     let b = run_scene("hydrostatic-2d-elastic-wall.toml", &sets, true);
+    assert_eq!(a.summary["mapping_rebuilds"], 0);
+    assert_eq!(b.summary["mapping_rebuilds"], b.summary["windows"]);
+    let mut moved = false;
     for name in ["w_0.05", "w_0.10", "w_0.15"] {
         let (x, y) = (series(&a, name), series(&b, name));
         let last = (x[x.len() - 1], y[y.len() - 1]);
         let rel = ((last.0 - last.1) / last.0).abs();
         eprintln!("{name}: {:.6e} vs {:.6e} m ({rel:.2e})", last.0, last.1);
         assert!(rel < 5e-3, "{name}: {} vs {} ({rel})", last.0, last.1);
+        moved |= rel > 0.0;
     }
+    assert!(moved, "rebuilding the mapping changed no bit");
 }

@@ -484,18 +484,26 @@ fn participant_moves_the_patch_and_returns_pressure() {
 
 /// `ppe.compact_rows = false` (identity rows for the P = 0 particles, only
 /// to measure what the compaction saves) solves the same PPE: after 40
-/// steps of the 2D dam break (a free surface moving fast) every pressure
+/// steps of the 2D dam break every pressure (matched by particle id)
 /// agrees with the compacted run's within 1e-3 of ρgH (the CG stops at a
-/// relative residual of 1e-6; the two sums differ in rounding only).
+/// relative residual of 1e-6; the two sums differ in rounding only), and
+/// the uncompacted matrix has more rows.
 #[test]
 fn uncompacted_ppe_rows_give_the_same_pressures() {
     let run = |compact: &str| {
         let mut f = fluid(DAM_2D, &["fluid.spacing=0.01", compact]);
-        f.advance_to(0.004, None, |_| {}).unwrap();
-        f.state().pressure.clone()
+        let mut rows = 0usize;
+        f.advance_to(0.004, None, |st| rows = st.ppe_rows).unwrap();
+        let s = f.state();
+        let mut by_id = vec![0.0; s.pressure.len()];
+        for (i, &id) in s.id.iter().enumerate() {
+            by_id[id as usize] = s.pressure[i];
+        }
+        (by_id, rows)
     };
-    let a = run("fluid.ppe.compact_rows=true");
-    let b = run("fluid.ppe.compact_rows=false");
+    let (a, rows_a) = run("fluid.ppe.compact_rows=true");
+    let (b, rows_b) = run("fluid.ppe.compact_rows=false");
+    assert!(rows_b > rows_a, "rows {rows_b} (uncompacted) vs {rows_a}");
     assert_eq!(a.len(), b.len());
     let scale = 1000.0 * 9.81 * 0.2;
     let worst = a

@@ -222,6 +222,10 @@ impl Participant for StructureParticipant {
                 ("structure_dofs".into(), s.model.nfree as f64),
                 ("structure_kinetic_energy".into(), s.kinetic_energy()),
                 ("structure_strain_energy".into(), s.strain_energy()),
+                (
+                    "structure_factorizations".into(),
+                    s.newmark.factorizations as f64,
+                ),
             ],
         })
     }

@@ -256,6 +256,12 @@ fn default_scene_runs() {
         (s["t_end"].as_f64().unwrap_or(0.0) - 1.0).abs() < 1e-9,
         "{s}"
     );
+    // Windows accepted without a fixed point (`on_max_iterations = "accept"`):
+    // one in 610 when this was written; a handful at most.
+    assert!(
+        s["unconverged_windows"].as_u64().unwrap_or(u64::MAX) <= 5,
+        "{s}"
+    );
     for png in ["pressure.png", "displacement.png", "iterations.png"] {
         assert!(out.join(png).exists(), "{png} missing");
     }

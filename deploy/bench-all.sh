@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Every run-time-against-error and stability study of issue 6 in one command,
+# each writing its Markdown table, CSV and PNG into OUT:
+#   deploy/bench-all.sh [OUT] [--quick]
+# plate convergence (5x5 .. 80x80), fluid 2D dam break (3 resolutions x 3
+# time-step policies, against Martin & Moyce), fluid 3D rigid dam break at
+# 0.05 / 0.04 / 0.03 m (Richardson; about 40 min on 2 cores, left out with
+# --quick), coupling schemes, stability stress tests, savings (skip).
+# About 1 h in all on this project's 2-core machine (20 min with --quick).
+set -euo pipefail
+out=${1:-bench}
+quick=${2:-}
+here=$(cd "$(dirname "$0")/.." && pwd)
+cd "$here"
+cargo build --release -p coupler -p fluid-node -p structure-node --bins
+bin=target/release
+mkdir -p "$out"
+log() { echo "bench-all: $* ($(date -u +%H:%M:%S) UTC)"; }
+log "plate convergence"
+"$bin/plate-convergence" --out "$out/plate" --element both
+log "fluid: 2D dam break against Martin & Moyce"
+"$bin/fluid-sweep" dam-break-2d --out "$out/fluid"
+if [ "$quick" != "--quick" ]; then
+  log "fluid: 3D rigid dam break, Richardson on the first peak"
+  "$bin/fluid-sweep" dam-break-3d --out "$out/fluid"
+fi
+log "coupling schemes"
+"$bin/coupler" bench coupling --out "$out/coupling"
+log "stability stress tests"
+"$bin/coupler" bench stability --out "$out/stability"
+log "what skipping saves"
+"$bin/coupler" bench skip --repeat 3 --out "$out/skip"
+log "done; tables in $out/*/*.md"
