@@ -23,6 +23,7 @@
 
 use coupler::config::CouplingConfig;
 use coupler::kfbi::{pressure_forces, Kfbi, Patches};
+use coupler::scheme::spacing;
 use criterion::{criterion_group, criterion_main, Criterion};
 use proto::{Configure, InterfaceMesh, Participant, PROTOCOL_VERSION};
 use std::hint::black_box;
@@ -36,31 +37,6 @@ fn mesh(p: &mut dyn Participant, scene: &str) -> InterfaceMesh {
     })
     .expect("configure")
     .mesh
-}
-
-/// Median nearest-neighbour distance (the rule of the coupler's default
-/// radius in `scheme.rs`).
-fn spacing(points: &[[f64; 3]]) -> f64 {
-    if points.len() < 2 {
-        return 0.0;
-    }
-    let step = (points.len() / 64).max(1);
-    let mut d: Vec<f64> = points
-        .iter()
-        .step_by(step)
-        .map(|p| {
-            points
-                .iter()
-                .filter(|q| *q != p)
-                .map(|q| {
-                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-                })
-                .fold(f64::INFINITY, f64::min)
-        })
-        .filter(|v| v.is_finite())
-        .collect();
-    d.sort_by(f64::total_cmp);
-    d.get(d.len() / 2).copied().unwrap_or(0.0)
 }
 
 fn bench_mapping(c: &mut Criterion) {

@@ -260,8 +260,9 @@ fn configure_reply(
     Ok(reply)
 }
 
-/// Typical spacing of a point set: the median nearest-neighbour distance.
-fn spacing(points: &[[f64; 3]]) -> f64 {
+/// Typical spacing of a point set: the median nearest-neighbour distance
+/// (the coupler's default KFBI radius is 1.5 × the larger of the two sides').
+pub fn spacing(points: &[[f64; 3]]) -> f64 {
     if points.len() < 2 {
         return 0.0;
     }

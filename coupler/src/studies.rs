@@ -615,7 +615,7 @@ pub fn skip(out: &Path, extra: &[String], repeat: usize) -> Result<String, PlotE
         (
             "KFBI mapping rebuilt every window on the deformed wall",
             sets(&["coupling.rebuild_mapping=true"]),
-            "mapping moves by the deflection (≈ 1e-4 m on a 0.09 m radius)",
+            "mapping moves by the deflection (≈ 2e-4 m on a 0.09 m radius)",
         ),
         (
             "K̄ refactorized every step",
