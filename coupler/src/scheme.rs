@@ -821,6 +821,9 @@ impl Coupling {
         let mut x: Vec<f64> = self.predictor(dt);
         x.extend(self.v.iter().map(|v| v * dt));
         let mut k: u32 = 0;
+        // The iterate with the smallest residual so far (accepted instead of
+        // the last one when the window runs out of iterations).
+        let mut best: Option<(f64, Vec<f64>)> = None;
         loop {
             if k > 0 {
                 self.checkpoint(false, true, true)?;
@@ -874,6 +877,9 @@ impl Coupling {
                 self.structure_t = self.t + dt;
                 return Ok(());
             }
+            if best.as_ref().is_none_or(|b| rel < b.0) {
+                best = Some((rel, x.clone()));
+            }
             if k >= self.cfg.max_iterations {
                 report.iterations = k;
                 report.residual = rel;
@@ -887,10 +893,28 @@ impl Coupling {
                         residual: rel,
                     });
                 }
+                // Accept the best iterate, not the last: a window without a
+                // fixed point (the fluid force jumps when a particle changes
+                // class) cycles, and its last iterate can be far worse (seen:
+                // 0.45 against 0.014). Both sides are rolled back and passed
+                // once more with it, which reproduces its x̃ bit for bit.
+                let (d, v) = match best.take() {
+                    Some((brel, bx)) if brel < rel => {
+                        self.checkpoint(false, true, true)?;
+                        let disp = bx[..n].to_vec();
+                        let vel: Vec<f64> = bx[n..].iter().map(|v| v / dt).collect();
+                        self.fluid_pass(k, dt, &disp, &vel)?;
+                        let out = self.structure_pass(k, dt)?;
+                        report.iterations = k + 1;
+                        report.residual = brel;
+                        out
+                    }
+                    _ => (d, v),
+                };
                 tracing::warn!(
                     window = self.window,
-                    residual = rel,
-                    "coupling reached max_iterations; window accepted"
+                    residual = report.residual,
+                    "coupling reached max_iterations; the iterate with the smallest residual accepted"
                 );
                 self.accel.end_window();
                 self.accept(d, v);

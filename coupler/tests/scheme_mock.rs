@@ -10,7 +10,7 @@
 //! 2005): the explicit staggered scheme diverges once the added mass exceeds
 //! the structure mass, the implicit one converges.
 
-use coupler::config::{AccelerationKind, CouplingConfig, SchemeKind};
+use coupler::config::{AccelerationKind, CouplingConfig, OnMaxIterations, SchemeKind};
 use coupler::scheme::{Coupling, CouplingError};
 use proto::*;
 
@@ -113,6 +113,11 @@ struct AddedMassFluid {
     mu: f64,
     /// Clamp negative pressures to 0 (as the MPS fluid does).
     clamp: bool,
+    /// (threshold, factor): the pressure on a particle whose wall
+    /// displacement exceeds the threshold is multiplied by the factor (a
+    /// force that jumps with the wall position, as when an MPS particle
+    /// changes class).
+    jump: Option<(f64, f64)>,
     v_start: Vec<f64>,
     v_ck: Vec<f64>,
     v_end: Vec<f64>,
@@ -152,10 +157,17 @@ impl Participant for AddedMassFluid {
     }
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
         let v = field(&req.fields, "velocity").ok_or_else(|| ParticipantError::config("no v"))?;
+        let dz = field(&req.fields, "displacement")
+            .ok_or_else(|| ParticipantError::config("no displacement"))?;
         let p: Vec<f64> = (0..self.points.len())
             .map(|i| {
                 let a = (v.values[3 * i + 2] - self.v_start[i]) / req.dt;
-                let p = self.p0 - self.mu * a;
+                let mut p = self.p0 - self.mu * a;
+                if let Some((thr, f)) = self.jump {
+                    if dz.values[3 * i + 2] > thr {
+                        p *= f;
+                    }
+                }
                 if self.clamp {
                     p.max(0.0)
                 } else {
@@ -202,6 +214,16 @@ fn build_with(
     clamp: bool,
     cfg: CouplingConfig,
 ) -> Result<(Coupling, f64, usize), CouplingError> {
+    build_full(mu, c, clamp, None, cfg)
+}
+
+fn build_full(
+    mu: f64,
+    c: f64,
+    clamp: bool,
+    jump: Option<(f64, f64)>,
+    cfg: CouplingConfig,
+) -> Result<(Coupling, f64, usize), CouplingError> {
     let mut particles = Vec::new();
     for i in 0..20 {
         for j in 0..20 {
@@ -225,6 +247,7 @@ fn build_with(
         p0: 1000.0,
         mu,
         clamp,
+        jump,
     };
     let structure = Oscillators {
         s: vec![[0.0; 3]; n],
@@ -411,4 +434,34 @@ fn a_structure_back_at_rest_from_a_moved_wall_is_not_converged() {
         "accepted after {} iterations",
         r.iterations
     );
+}
+
+/// A window without a fixed point: the pressure drops to a fifth wherever
+/// the wall has moved more than 3 µm, and the wall moves about 7 µm under
+/// the full pressure and about 1.4 µm under the reduced one, so no wall
+/// position is consistent. With `on_max_iterations = "accept"` the window
+/// is accepted with the iterate of smallest residual (passed once more),
+/// not the last one: its residual is below the last iterate's, which the
+/// same run with `fail` reports.
+#[test]
+fn a_window_without_a_fixed_point_accepts_its_best_iterate() {
+    let mut c = cfg(SchemeKind::Implicit, AccelerationKind::IqnIls);
+    c.tolerance = 1e-8;
+    c.max_iterations = 25;
+    c.on_max_iterations = OnMaxIterations::Fail;
+    let (mut a, _, _) = build_full(0.0, 0.0, false, Some((3e-6, 0.2)), c.clone()).unwrap();
+    let last = match a.step(1e-3) {
+        Err(CouplingError::MaxIterations { residual, .. }) => residual,
+        other => panic!("expected max iterations, got {other:?}"),
+    };
+    c.on_max_iterations = OnMaxIterations::Accept;
+    let (mut b, _, _) = build_full(0.0, 0.0, false, Some((3e-6, 0.2)), c).unwrap();
+    let r = b.step(1e-3).unwrap();
+    eprintln!(
+        "last iterate {last:.3e}, accepted {:.3e} after {} passes",
+        r.residual, r.iterations
+    );
+    assert!(!r.converged);
+    assert!(r.residual < last, "accepted {} vs last {last}", r.residual);
+    assert_eq!(r.iterations, 26);
 }
