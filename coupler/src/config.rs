@@ -28,7 +28,8 @@ pub enum AccelerationKind {
 pub enum OnMaxIterations {
     /// Stop the run with an error (exit code 4), keeping the last accepted window.
     Fail,
-    /// Accept the window, log a warning and count it in `summary.json`.
+    /// Accept the window with its iterate of smallest residual, log a
+    /// warning and count it in `summary.json`.
     Accept,
 }
 
