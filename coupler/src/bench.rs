@@ -33,15 +33,63 @@ pub struct Figures {
     pub first_peak_pa: f64,
 }
 
-fn read(dir: &Path) -> Result<Figures, PlotError> {
-    let text = std::fs::read_to_string(dir.join("summary.json")).map_err(|e| PlotError::Read {
-        file: dir.join("summary.json").display().to_string(),
+/// What one `coupler run` subprocess left behind.
+pub(crate) struct RunOutput {
+    pub status: std::process::ExitStatus,
+    pub stderr: String,
+    /// Wall time of the subprocess, s.
+    pub wall_s: f64,
+    /// Its `summary.json` (`Null` when it wrote none).
+    pub summary: serde_json::Value,
+}
+
+/// Run `exe run [SCENE] --out DIR --set run.vtk=false --set …
+/// [--in-process]` and read the `summary.json` it wrote (the runner of
+/// every `coupler bench` study).
+pub(crate) fn run_coupler<'a>(
+    exe: &Path,
+    scene: Option<&Path>,
+    dir: &Path,
+    sets: impl IntoIterator<Item = &'a String>,
+    in_process: bool,
+) -> Result<RunOutput, PlotError> {
+    let mut cmd = Command::new(exe);
+    cmd.arg("run");
+    if let Some(s) = scene {
+        cmd.arg(s);
+    }
+    cmd.arg("--out").arg(dir).args(["--set", "run.vtk=false"]);
+    for s in sets {
+        cmd.arg("--set").arg(s);
+    }
+    if in_process {
+        cmd.arg("--in-process");
+    }
+    let start = std::time::Instant::now();
+    let o = cmd.output().map_err(|e| PlotError::Draw {
+        file: dir.display().to_string(),
         message: e.to_string(),
     })?;
-    let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| PlotError::Read {
-        file: dir.join("summary.json").display().to_string(),
-        message: e.to_string(),
-    })?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let summary = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    Ok(RunOutput {
+        status: o.status,
+        stderr: String::from_utf8_lossy(&o.stderr).to_string(),
+        wall_s,
+        summary,
+    })
+}
+
+fn read(dir: &Path, s: &serde_json::Value) -> Result<Figures, PlotError> {
+    if s.is_null() {
+        return Err(PlotError::Read {
+            file: dir.join("summary.json").display().to_string(),
+            message: "missing or not JSON".into(),
+        });
+    }
     let f = crate::compare::figures(dir)?;
     Ok(Figures {
         status: s["status"].as_str().unwrap_or("?").to_string(),
@@ -107,24 +155,18 @@ pub fn coupling(scene: Option<&Path>, out: &Path, extra: &[String]) -> Result<St
     std::fs::create_dir_all(out).map_err(werr)?;
     let run_case = |k: usize, case: &Case| -> Result<(PathBuf, Figures), PlotError> {
         let dir = out.join(format!("case{k:02}"));
-        let mut cmd = Command::new(&exe);
-        cmd.arg("run");
-        if let Some(s) = scene {
-            cmd.arg(s);
-        }
-        cmd.arg("--out").arg(&dir).args(["--set", "run.vtk=false"]);
-        for s in extra.iter().chain(&case.sets) {
-            cmd.arg("--set").arg(s);
-        }
-        if case.in_process {
-            cmd.arg("--in-process");
-        }
         tracing::info!(case = %case.label, "bench case");
-        let o = cmd.output().map_err(werr)?;
+        let o = run_coupler(
+            &exe,
+            scene,
+            &dir,
+            extra.iter().chain(&case.sets),
+            case.in_process,
+        )?;
         if !o.status.success() {
-            tracing::warn!(case = %case.label, stderr = %String::from_utf8_lossy(&o.stderr), "case failed");
+            tracing::warn!(case = %case.label, stderr = %o.stderr, "case failed");
         }
-        Ok((dir.clone(), read(&dir).unwrap_or_default()))
+        Ok((dir.clone(), read(&dir, &o.summary).unwrap_or_default()))
     };
     let reference = Case {
         label: "reference: IQN-ILS, tol 1e-7".into(),

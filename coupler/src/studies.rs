@@ -23,13 +23,12 @@
 //! a step load swings between 0 and twice its static share, all shares
 //! positive at the loaded point; 2 % for the mesh).
 
+use crate::bench::run_coupler;
 use crate::compare::figures;
 use crate::plots::{scatter_plot, PlotError};
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::time::Instant;
 
 const SCENES: [(&str, &str); 5] = [
     (
@@ -147,25 +146,15 @@ impl Runner {
         if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
         }
-        let mut cmd = Command::new(&self.exe);
-        cmd.arg("run")
-            .arg(self.out.join("scenes").join(scene))
-            .arg("--in-process")
-            .arg("--out")
-            .arg(&dir)
-            .args(["--set", "run.vtk=false"]);
-        for s in sets.iter().chain(&self.extra) {
-            cmd.arg("--set").arg(s);
-        }
         tracing::info!(case = label, dir = %dir.display(), "bench case");
-        let start = Instant::now();
-        let o = cmd.output().map_err(io_err(&dir))?;
-        let wall = start.elapsed().as_secs_f64();
-        let stderr = String::from_utf8_lossy(&o.stderr).to_string();
-        let summary: Value = std::fs::read_to_string(dir.join("summary.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(Value::Null);
+        let o = run_coupler(
+            &self.exe,
+            Some(&self.out.join("scenes").join(scene)),
+            &dir,
+            sets.iter().chain(&self.extra),
+            true,
+        )?;
+        let (summary, stderr, wall) = (o.summary, o.stderr, o.wall_s);
         let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
         let mut r = Outcome {
             ok: o.status.success() && summary["status"] == "ok",

@@ -4,7 +4,8 @@
 //! symbolic + numeric. Targets (issue 2): ≤ 1 ms per step, ≤ 200 ms to
 //! factorize.
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::measurement::WallTime;
+use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion};
 use faer::Par;
 use scene::SceneDoc;
 use std::hint::black_box;
@@ -41,6 +42,22 @@ fn model_with(sets: &[String]) -> Model {
     Model::new(&s.structure, frame).expect("model")
 }
 
+/// `newmark_step` (solves on one thread) and `newmark_step_2threads` for `m`.
+fn step_benches(g: &mut BenchmarkGroup<'_, WallTime>, m: &Model, f: &[f64]) {
+    for (name, par) in [
+        ("newmark_step", Par::Seq),
+        ("newmark_step_2threads", Par::rayon(2)),
+    ] {
+        let mut nm = Newmark::new(m, NewmarkParams::default()).expect("newmark");
+        nm.set_solve_parallelism(par);
+        nm.prepare(m, 1e-3).expect("factorize");
+        let mut st = State::zeros(m.nfree);
+        g.bench_function(name, |b| {
+            b.iter(|| nm.step(m, &mut st, black_box(f), 1e-3).expect("step"))
+        });
+    }
+}
+
 fn bench(c: &mut Criterion) {
     let m = model();
     let symbolic = analyze(&m).expect("symbolic");
@@ -57,18 +74,7 @@ fn bench(c: &mut Criterion) {
     let f = m.point_vector([1.0, 1.0, 0.0], 10.0);
     let mut g = c.benchmark_group("plate60");
     g.sample_size(50);
-    for (name, par) in [
-        ("newmark_step", Par::Seq),
-        ("newmark_step_2threads", Par::rayon(2)),
-    ] {
-        let mut nm = Newmark::new(&m, NewmarkParams::default()).expect("newmark");
-        nm.set_solve_parallelism(par);
-        nm.prepare(&m, 1e-3).expect("factorize");
-        let mut st = State::zeros(m.nfree);
-        g.bench_function(name, |b| {
-            b.iter(|| nm.step(&m, &mut st, black_box(&f), 1e-3).expect("step"))
-        });
-    }
+    step_benches(&mut g, &m, &f);
     let mut x = f.clone();
     let mut seq = factorize(&symbolic, &m, &m.k).expect("llt");
     g.bench_function("cholesky_solve", |b| {
@@ -103,26 +109,12 @@ fn bench(c: &mut Criterion) {
     let acm = model_with(&["structure.element=\"acm\"".to_string()]);
     let mut g = c.benchmark_group("plate60_acm");
     g.sample_size(50);
-    for (name, par) in [
-        ("newmark_step", Par::Seq),
-        ("newmark_step_2threads", Par::rayon(2)),
-    ] {
-        let mut nm = Newmark::new(&acm, NewmarkParams::default()).expect("newmark");
-        nm.set_solve_parallelism(par);
-        nm.prepare(&acm, 1e-3).expect("factorize");
-        if name == "newmark_step" {
-            eprintln!(
-                "60x60 clamped ACM plate: {} free DOFs, nnz(K) = {}",
-                acm.nfree,
-                acm.k.len()
-            );
-        }
-        let fa = acm.point_vector([1.0, 1.0, 0.0], 10.0);
-        let mut st = State::zeros(acm.nfree);
-        g.bench_function(name, |b| {
-            b.iter(|| nm.step(&acm, &mut st, black_box(&fa), 1e-3).expect("step"))
-        });
-    }
+    eprintln!(
+        "60x60 clamped ACM plate: {} free DOFs, nnz(K) = {}",
+        acm.nfree,
+        acm.k.len()
+    );
+    step_benches(&mut g, &acm, &acm.point_vector([1.0, 1.0, 0.0], 10.0));
     g.finish();
 }
 
