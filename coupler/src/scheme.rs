@@ -897,7 +897,9 @@ impl Coupling {
                 // fixed point (the fluid force jumps when a particle changes
                 // class) cycles, and its last iterate can be far worse (seen:
                 // 0.45 against 0.014). Both sides are rolled back and passed
-                // once more with it, which reproduces its x̃ bit for bit.
+                // once more with it, which reproduces its x̃ (to the fluid's
+                // PPE tolerance: the repeat is warm-started from the last
+                // iterate's pressure) and is deterministic.
                 let (d, v) = match best.take() {
                     Some((brel, bx)) if brel < rel => {
                         self.checkpoint(false, true, true)?;

@@ -153,7 +153,10 @@ impl Participant for FluidParticipant {
     }
 
     fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
-        let s = self.fluid()?.state().clone();
+        let fluid = self.fluid()?;
+        let s = fluid.state().clone();
+        // The coupler will repeat the steps from here: keep their caches.
+        fluid.expect_repeat();
         self.checkpoint = Some(s);
         Ok(())
     }
@@ -209,7 +212,10 @@ impl Participant for FluidParticipant {
     fn load_state(&mut self, bytes: &[u8]) -> Result<(), ParticipantError> {
         let s: FluidState = rmp_serde::from_slice(bytes)
             .map_err(|e| ParticipantError::state(format!("cannot decode fluid state: {e}")))?;
-        self.fluid()?.set_state(s).map_err(numerical)
+        let fluid = self.fluid()?;
+        fluid.set_state(s).map_err(numerical)?;
+        fluid.forget_warm_starts();
+        Ok(())
     }
 
     fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
@@ -280,8 +286,11 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
     };
     let (mut iters, mut maxit) = (0u64, 0u32);
     let mut unconverged = 0u32;
+    let (mut warm, mut reused) = (0u32, 0u32);
     let substeps = fluid
         .advance_to(req.t + req.dt, patch, |st| {
+            warm += st.warm_started as u32;
+            reused += st.search_reused as u32;
             iters += st.ppe_iterations as u64;
             maxit = maxit.max(st.ppe_iterations);
             unconverged += (!st.ppe_converged) as u32;
@@ -307,6 +316,10 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             ),
             ("ppe_iterations_max".into(), maxit as f64),
             ("ppe_unconverged_steps".into(), unconverged as f64),
+            // Sub-steps repeated from a checkpoint that reused the previous
+            // iterate's PPE solution / neighbour lists.
+            ("ppe_warm_started_steps".into(), warm as f64),
+            ("search_reused_steps".into(), reused as f64),
             ("kinetic_energy".into(), ke),
             ("potential_energy".into(), pe),
         ],

@@ -130,6 +130,11 @@ pub struct StepStats {
     pub time_assemble: f64,
     pub time_solve: f64,
     pub time_correct: f64,
+    /// The neighbour lists of the previous search were reused (a step
+    /// repeated from the same state).
+    pub search_reused: bool,
+    /// The PPE was warm-started from the same step's previous solution.
+    pub warm_started: bool,
 }
 
 impl StepStats {
@@ -163,7 +168,40 @@ struct Scratch {
     b: Vec<f64>,
     x: Vec<f64>,
     cg: CgWork,
+    /// Set once a state has been put back ([`Fluid::set_state`], i.e. an
+    /// implicit coupling iteration repeats a step): from then on the two
+    /// caches below are kept. A run that never repeats a step pays nothing.
+    repeats: bool,
+    /// The positions and ids the neighbour lists were built from: a step
+    /// repeated from the same state (the wall patch moves only in r*) reuses
+    /// them instead of searching again; the lists are the same either way.
+    search_pos: Vec<[f64; 3]>,
+    search_id: Vec<u32>,
+    search_valid: bool,
+    /// The first step's lists while later sub-steps use `nbrs`, and whether
+    /// `nbrs` holds the first step's lists right now.
+    first_nbrs: Neighbors,
+    nbrs_first: bool,
+    /// The step of the state last restored or checkpointed.
+    repeat_from: u64,
+    /// PPE solutions by particle id of recent steps, keyed by (step, t):
+    /// the warm start of the same step when it is repeated (the previous
+    /// iterate's pressure is much closer than the state's).
+    warm: Vec<WarmStart>,
+    /// Buffers of dropped warm starts, reused.
+    warm_spare: Vec<Vec<f64>>,
 }
+
+/// A PPE solution kept for a repeated step (see `Scratch::warm`).
+struct WarmStart {
+    step: u64,
+    t_bits: u64,
+    by_id: Vec<f64>,
+}
+
+/// How many steps keep a warm start: the sub-steps of one coupling window
+/// (a longer window repeats its first `WARM_STEPS` sub-steps warm only).
+const WARM_STEPS: usize = 64;
 
 /// The MPS solver: parameters, state, scratch, probes.
 pub struct Fluid {
@@ -309,7 +347,39 @@ impl Fluid {
         }
         self.state = s;
         self.scratch.valid = false;
+        self.expect_repeat();
         Ok(())
+    }
+
+    /// The steps from the current state on may be repeated (a coupling
+    /// iteration will put this state back): keep the first step's neighbour
+    /// lists and every step's PPE solution from here on, and drop the
+    /// warm starts of older steps. Called by `set_state` and by the
+    /// participant's `write_checkpoint`; a run that never calls either pays
+    /// nothing for the caches.
+    pub fn expect_repeat(&mut self) {
+        let step = self.state.step;
+        let sc = &mut self.scratch;
+        let mut k = 0;
+        while k < sc.warm.len() {
+            if sc.warm[k].step < step {
+                let w = sc.warm.swap_remove(k);
+                sc.warm_spare.push(w.by_id);
+            } else {
+                k += 1;
+            }
+        }
+        sc.repeats = true;
+        sc.repeat_from = step;
+    }
+
+    /// Drop the warm starts kept for repeated steps. Called when a state
+    /// comes from a restart file: the run it resumes had none at that
+    /// point, and a restart must reproduce it bit for bit.
+    pub fn forget_warm_starts(&mut self) {
+        let sc = &mut self.scratch;
+        sc.warm_spare.extend(sc.warm.drain(..).map(|w| w.by_id));
+        self.scratch.search_valid = false;
     }
 
     /// Largest distance of a fluid particle from its initial position, m.
@@ -519,12 +589,44 @@ impl Fluid {
             let sc = &mut self.scratch;
             if sc.grid.lo != glo || sc.grid.dims == [0; 3] || sc.grid.inv_h != 2.0 / h {
                 sc.grid = CellGrid::new(glo, ghi, 0.5 * h, dim);
+                sc.search_valid = false;
             }
-            sc.grid.bin(&self.state.pos);
-            let kind = &self.state.kind;
-            sc.nbrs.build(&sc.grid, &self.state.pos, h, dim, |i| {
-                kind[i] != Kind::Dummy
-            });
+            let s = &self.state;
+            // The first step after a restored state starts from the same
+            // positions every iteration: its lists are kept aside
+            // (`first_nbrs`) while later sub-steps search into `nbrs`.
+            let first = sc.repeats && s.step == sc.repeat_from;
+            let same = first
+                && sc.search_valid
+                && sc.search_pos.len() == s.pos.len()
+                && sc.search_pos.par_iter().zip(s.pos.par_iter()).all(|(a, b)| {
+                    a[0].to_bits() == b[0].to_bits()
+                        && a[1].to_bits() == b[1].to_bits()
+                        && a[2].to_bits() == b[2].to_bits()
+                })
+                && sc.search_id == s.id;
+            if same {
+                if !sc.nbrs_first {
+                    std::mem::swap(&mut sc.nbrs, &mut sc.first_nbrs);
+                    sc.nbrs_first = true;
+                }
+            } else {
+                if sc.nbrs_first {
+                    std::mem::swap(&mut sc.nbrs, &mut sc.first_nbrs);
+                    sc.nbrs_first = false;
+                }
+                sc.grid.bin(&s.pos);
+                let kind = &s.kind;
+                sc.nbrs
+                    .build(&sc.grid, &s.pos, h, dim, |i| kind[i] != Kind::Dummy);
+                if first {
+                    sc.search_pos.clone_from(&s.pos);
+                    sc.search_id.clone_from(&s.id);
+                    sc.search_valid = true;
+                    sc.nbrs_first = true;
+                }
+            }
+            st.search_reused = same;
         }
         st.time_search = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -677,6 +779,15 @@ impl Fluid {
         mat.chunks.resize_with(nchunks, ChunkCsr::default);
         sc.b.resize(nrows, 0.0);
         sc.x.resize(nrows, 0.0);
+        // Warm start: the state's pressure, or this step's last solution
+        // when the step is repeated (implicit coupling iterations).
+        let key = (s.step, s.t.to_bits());
+        let warm = sc
+            .warm
+            .iter()
+            .find(|w| (w.step, w.t_bits) == key && w.by_id.len() == n)
+            .map(|w| w.by_id.as_slice());
+        st.warm_started = warm.is_some();
         {
             let row_of = &sc.row_of;
             let surface = &sc.surface;
@@ -737,7 +848,11 @@ impl Fluid {
                             }
                         }
                         ch.start.push(ch.col.len() as u32);
-                        dg.push((diag, -rhs[i], s.pressure[i]));
+                        let x0 = match warm {
+                            Some(w) => w[s.id[i] as usize],
+                            None => s.pressure[i],
+                        };
+                        dg.push((diag, -rhs[i], x0));
                     }
                     dg
                 })
@@ -976,6 +1091,9 @@ impl Fluid {
         self.check(step, t_new)?;
         let sc = &mut self.scratch;
         let state = &mut self.state;
+        if sc.repeats {
+            keep_warm_start(sc, state);
+        }
         std::mem::swap(&mut state.pos, &mut sc.pos_new);
         std::mem::swap(&mut state.vel, &mut sc.vel_new);
         std::mem::swap(&mut state.pressure, &mut sc.p_new);
@@ -1120,6 +1238,35 @@ impl Fluid {
             steps += 1;
         }
         Ok(steps)
+    }
+}
+
+/// Keep this step's PPE solution (by particle id) as the warm start of the
+/// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
+/// ones before the last restored state are dropped by `set_state`.
+fn keep_warm_start(sc: &mut Scratch, state: &FluidState) {
+    let n = state.pos.len();
+    let key = (state.step, state.t.to_bits());
+    let at = match sc.warm.iter().position(|w| (w.step, w.t_bits) == key) {
+        Some(k) => k,
+        None if sc.warm.len() < WARM_STEPS => {
+            sc.warm.push(WarmStart {
+                step: key.0,
+                t_bits: key.1,
+                by_id: sc.warm_spare.pop().unwrap_or_default(),
+            });
+            sc.warm.len() - 1
+        }
+        None => return,
+    };
+    let w = &mut sc.warm[at].by_id;
+    w.clear();
+    w.resize(n, 0.0);
+    for i in 0..n {
+        let r = sc.row_of[i];
+        if r != NONE {
+            w[state.id[i] as usize] = sc.x[r as usize];
+        }
     }
 }
 

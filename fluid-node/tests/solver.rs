@@ -466,10 +466,20 @@ fn participant_moves_the_patch_and_returns_pressure() {
         n * 3,
         "wall particle and two dummies per interface point"
     );
-    // Checkpoint: re-running the window gives the same answer bit for bit.
+    // Checkpoint: re-running the window gives the same answer. Not bit for
+    // bit: the repeat starts its PPE from the first run's solution, so the
+    // two agree within the CG's relative residual of 1e-6 (1e-3 ρgH here,
+    // as in `uncompacted_ppe_rows_give_the_same_pressures`).
     p.read_checkpoint().unwrap();
     let r2 = p.advance(&adv(0.0, d)).unwrap();
-    assert_eq!(r1, r2);
+    let worst = r1.fields[0]
+        .values
+        .iter()
+        .zip(&r2.fields[0].values)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-3 * 1000.0 * 9.81 * 0.1, "re-run differs by {worst} Pa");
+    assert_eq!(r1.substeps, r2.substeps);
     // save/load state round trip.
     let bytes = p.save_state().unwrap();
     p.load_state(&bytes).unwrap();
@@ -516,4 +526,83 @@ fn uncompacted_ppe_rows_give_the_same_pressures() {
         "largest pressure difference {worst} Pa"
     );
     assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
+}
+
+/// A window repeated from a checkpoint with a slightly different wall (an
+/// implicit coupling iteration) reuses the neighbour lists (the state at the
+/// start of each step is the same; the wall moves only in r*) and starts
+/// the PPE from the previous iterate's solution. Against a fresh solver that
+/// runs only the second window, cold: the interface pressures agree within
+/// 1e-3 of ρgH (the CG stops at a relative residual of 1e-6, as in the test
+/// above), and the repeat needs fewer PCG iterations per step.
+#[test]
+fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
+    let configure = |p: &mut FluidParticipant| {
+        p.configure(&Configure {
+            version: PROTOCOL_VERSION,
+            scene: FLEX.to_string(),
+            threads: 0,
+        })
+        .unwrap()
+        .mesh
+        .len()
+    };
+    let adv = |n: usize, disp: f64| Advance {
+        version: PROTOCOL_VERSION,
+        window: 0,
+        iteration: 0,
+        t: 0.0,
+        dt: 0.01,
+        fields: vec![
+            Field::new(
+                "displacement",
+                3,
+                (0..n).flat_map(|_| [disp, 0.0, 0.0]).collect(),
+            ),
+            Field::new(
+                "velocity",
+                3,
+                (0..n).flat_map(|_| [disp / 0.01, 0.0, 0.0]).collect(),
+            ),
+        ],
+    };
+    let stat = |r: &proto::AdvanceReply, name: &str| {
+        r.stats
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| *v)
+            .unwrap()
+    };
+    let mut p = FluidParticipant::new();
+    let n = configure(&mut p);
+    p.write_checkpoint().unwrap();
+    // Two iterates of the window (the first one records its solutions), then
+    // the one compared.
+    for d in [-0.002, -0.0021] {
+        p.advance(&adv(n, d)).unwrap();
+        p.read_checkpoint().unwrap();
+    }
+    let warm = p.advance(&adv(n, -0.00211)).unwrap();
+    let steps = warm.substeps as f64;
+    assert_eq!(stat(&warm, "ppe_warm_started_steps"), steps);
+    // Only the first sub-step starts from the same positions.
+    assert!(stat(&warm, "search_reused_steps") >= 1.0);
+    let mut q = FluidParticipant::new();
+    configure(&mut q);
+    let cold = q.advance(&adv(n, -0.00211)).unwrap();
+    assert_eq!(stat(&cold, "ppe_warm_started_steps"), 0.0);
+    let (w, c) = (stat(&warm, "ppe_iterations"), stat(&cold, "ppe_iterations"));
+    assert!(w < c, "PCG iterations per step: warm {w}, cold {c}");
+    let scale = 1000.0 * 9.81 * 0.1;
+    let worst = warm.fields[0]
+        .values
+        .iter()
+        .zip(&cold.fields[0].values)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-3 * scale,
+        "largest interface pressure difference {worst} Pa"
+    );
+    assert!(cold.fields[0].values.iter().any(|&v| v > 0.1 * scale));
 }
