@@ -478,7 +478,10 @@ fn participant_moves_the_patch_and_returns_pressure() {
         .zip(&r2.fields[0].values)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
-    assert!(worst < 1e-3 * 1000.0 * 9.81 * 0.1, "re-run differs by {worst} Pa");
+    assert!(
+        worst < 1e-3 * 1000.0 * 9.81 * 0.1,
+        "re-run differs by {worst} Pa"
+    );
     assert_eq!(r1.substeps, r2.substeps);
     // save/load state round trip.
     let bytes = p.save_state().unwrap();
