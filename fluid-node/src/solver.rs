@@ -599,11 +599,15 @@ impl Fluid {
             let same = first
                 && sc.search_valid
                 && sc.search_pos.len() == s.pos.len()
-                && sc.search_pos.par_iter().zip(s.pos.par_iter()).all(|(a, b)| {
-                    a[0].to_bits() == b[0].to_bits()
-                        && a[1].to_bits() == b[1].to_bits()
-                        && a[2].to_bits() == b[2].to_bits()
-                })
+                && sc
+                    .search_pos
+                    .par_iter()
+                    .zip(s.pos.par_iter())
+                    .all(|(a, b)| {
+                        a[0].to_bits() == b[0].to_bits()
+                            && a[1].to_bits() == b[1].to_bits()
+                            && a[2].to_bits() == b[2].to_bits()
+                    })
                 && sc.search_id == s.id;
             if same {
                 if !sc.nbrs_first {
