@@ -69,6 +69,30 @@ impl Accelerator {
         }
     }
 
+    /// The same state under another method (a resumed run whose scene
+    /// changed it): past windows' columns are kept up to its `reuse`, and
+    /// none for a method without them.
+    pub fn with_method(mut self, method: Method) -> Self {
+        if method == self.method {
+            return self;
+        }
+        let reuse = match method {
+            Method::IqnIls { reuse, .. } => reuse,
+            _ => 0,
+        };
+        while self.past.len() > reuse {
+            self.past.remove(0);
+        }
+        if !matches!(
+            (&self.method, &method),
+            (Method::IqnIls { .. }, Method::IqnIls { .. })
+        ) {
+            self.past.clear();
+        }
+        self.method = method;
+        self
+    }
+
     pub fn method(&self) -> &Method {
         &self.method
     }
@@ -328,6 +352,49 @@ mod tests {
         for (a, b) in x1.iter().zip(exact()) {
             assert!((a - b).abs() < 1e-6, "{a} vs {b}");
         }
+    }
+
+    /// A resumed run whose scene changed the method: reuse 0 (or another
+    /// method) drops the past windows' columns, so the first update of the
+    /// next window is a relaxation step, not the reused Jacobian's.
+    #[test]
+    fn a_changed_method_keeps_past_columns_up_to_its_reuse() {
+        let iqn = |reuse| Method::IqnIls {
+            omega0: 0.1,
+            reuse,
+            filter: 1e-10,
+        };
+        let mut acc = Accelerator::new(iqn(4));
+        for _ in 0..2 {
+            acc.start_window();
+            let mut x = vec![0.0; 3];
+            for _ in 0..4 {
+                let xt = h(&x);
+                x = acc.next(&x, &xt);
+            }
+            acc.end_window();
+        }
+        assert_eq!(acc.past.len(), 2);
+        assert_eq!(acc.clone().with_method(iqn(4)).past.len(), 2);
+        assert_eq!(acc.clone().with_method(iqn(1)).past.len(), 1);
+        assert_eq!(acc.clone().with_method(iqn(1)).method(), &iqn(1));
+        let mut none = acc.clone().with_method(iqn(0));
+        assert!(none.past.is_empty());
+        none.start_window();
+        let x0 = vec![5.0, -1.0, 2.0];
+        let x1 = none.next(&x0, &h(&x0));
+        let relaxed = relax(
+            &x0,
+            &h(&x0)
+                .iter()
+                .zip(&x0)
+                .map(|(a, b)| a - b)
+                .collect::<Vec<_>>(),
+            0.1,
+        );
+        assert_eq!(x1, relaxed);
+        let aitken = acc.with_method(Method::Aitken { omega0: 0.5 });
+        assert!(aitken.past.is_empty());
     }
 
     #[test]

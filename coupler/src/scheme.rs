@@ -977,7 +977,9 @@ impl Coupling {
         self.v = s.v;
         self.quiescent = s.quiescent;
         self.forces = s.forces;
-        self.accel = s.accel;
+        // The scene's acceleration settings rule (a resumed run may change
+        // them); the restored secant columns are kept up to its `reuse`.
+        self.accel = s.accel.with_method(self.cfg.method());
         if let Some(f) = self.fluid.as_mut() {
             if f.probes.len() == s.fluid_probes.len() {
                 f.probes = s.fluid_probes;

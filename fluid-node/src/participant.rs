@@ -166,7 +166,10 @@ impl Participant for FluidParticipant {
             .checkpoint
             .clone()
             .ok_or_else(|| ParticipantError::state("read_checkpoint without write_checkpoint"))?;
-        self.fluid()?.set_state(s).map_err(numerical)
+        let fluid = self.fluid()?;
+        fluid.set_state(s).map_err(numerical)?;
+        fluid.expect_repeat();
+        Ok(())
     }
 
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {

@@ -168,9 +168,11 @@ struct Scratch {
     b: Vec<f64>,
     x: Vec<f64>,
     cg: CgWork,
-    /// Set once a state has been put back ([`Fluid::set_state`], i.e. an
-    /// implicit coupling iteration repeats a step): from then on the two
-    /// caches below are kept. A run that never repeats a step pays nothing.
+    /// Set by [`Fluid::expect_repeat`] (the participant's `write_checkpoint`
+    /// and `read_checkpoint`: an implicit coupling iteration repeats the
+    /// window's steps): from then on the two caches below are kept. A run
+    /// that never checkpoints (fluid alone, explicit coupling, a benchmark
+    /// restoring a state with `set_state`) pays nothing.
     repeats: bool,
     /// The positions and ids the neighbour lists were built from: a step
     /// repeated from the same state (the wall patch moves only in r*) reuses
@@ -347,16 +349,15 @@ impl Fluid {
         }
         self.state = s;
         self.scratch.valid = false;
-        self.expect_repeat();
         Ok(())
     }
 
     /// The steps from the current state on may be repeated (a coupling
     /// iteration will put this state back): keep the first step's neighbour
     /// lists and every step's PPE solution from here on, and drop the
-    /// warm starts of older steps. Called by `set_state` and by the
-    /// participant's `write_checkpoint`; a run that never calls either pays
-    /// nothing for the caches.
+    /// warm starts of older steps. Called by the participant's
+    /// `write_checkpoint` and `read_checkpoint`; a run that never calls it
+    /// pays nothing for the caches.
     pub fn expect_repeat(&mut self) {
         let step = self.state.step;
         let sc = &mut self.scratch;

@@ -589,7 +589,7 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
     let steps = warm.substeps as f64;
     assert_eq!(stat(&warm, "ppe_warm_started_steps"), steps);
     // Only the first sub-step starts from the same positions.
-    assert!(stat(&warm, "search_reused_steps") >= 1.0);
+    assert_eq!(stat(&warm, "search_reused_steps"), 1.0);
     let mut q = FluidParticipant::new();
     configure(&mut q);
     let cold = q.advance(&adv(n, -0.00211)).unwrap();
@@ -608,4 +608,115 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
         "largest interface pressure difference {worst} Pa"
     );
     assert!(cold.fields[0].values.iter().any(|&v| v > 0.1 * scale));
+}
+
+/// The reuse is keyed on the state, not on the step count: the same step
+/// from a state with one fluid particle moved by 0.3 l0 is searched again
+/// (and still warm-started), and its pressures match a fresh solver's from
+/// that state within the CG tolerance (1e-3 ρgH, as above). A `set_state`
+/// without `expect_repeat` (a benchmark, a restart) keeps no caches.
+#[test]
+fn a_changed_state_is_searched_again() {
+    let sets = ["fluid.spacing=0.01"];
+    let mut f = fluid(DAM_2D, &sets);
+    f.advance_to(0.01, None, |_| {}).unwrap();
+    let ck = f.state().clone();
+    f.expect_repeat();
+    let a = f.step(1e-4, None).unwrap();
+    assert!(!a.search_reused && !a.warm_started);
+    f.set_state(ck.clone()).unwrap();
+    f.expect_repeat();
+    let b = f.step(1e-4, None).unwrap();
+    assert!(b.search_reused && b.warm_started);
+    let mut moved = ck.clone();
+    let i = (0..moved.pos.len())
+        .find(|&i| moved.kind[i] == Kind::Fluid && moved.pos[i][1] < 0.05 && moved.pos[i][0] > 0.03)
+        .unwrap();
+    moved.pos[i][0] += 0.3 * 0.01;
+    f.set_state(moved.clone()).unwrap();
+    f.expect_repeat();
+    let c = f.step(1e-4, None).unwrap();
+    assert!(!c.search_reused && c.warm_started);
+    let mut g = fluid(DAM_2D, &sets);
+    g.set_state(moved).unwrap();
+    let d = g.step(1e-4, None).unwrap();
+    assert!(!d.search_reused && !d.warm_started);
+    let by_id = |f: &Fluid| {
+        let s = f.state();
+        let mut v = vec![0.0; s.pressure.len()];
+        for (k, &id) in s.id.iter().enumerate() {
+            v[id as usize] = s.pressure[k];
+        }
+        v
+    };
+    let (pc, pd) = (by_id(&f), by_id(&g));
+    let worst = pc
+        .iter()
+        .zip(&pd)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let scale = 1000.0 * 9.81 * 0.2;
+    assert!(
+        worst < 1e-3 * scale,
+        "largest pressure difference {worst} Pa"
+    );
+    // Without expect_repeat nothing is kept: the same step again is cold.
+    let mut h = fluid(DAM_2D, &sets);
+    h.set_state(ck.clone()).unwrap();
+    h.step(1e-4, None).unwrap();
+    h.set_state(ck).unwrap();
+    let e = h.step(1e-4, None).unwrap();
+    assert!(!e.search_reused && !e.warm_started);
+}
+
+/// A state loaded from a restart file drops the warm starts of the iterates
+/// before it: the same participant, after two iterates of a window and a
+/// `load_state` of the window's start, gives the same reply bit for bit as
+/// a fresh participant loading those bytes.
+#[test]
+fn load_state_drops_the_warm_starts() {
+    let configure = |p: &mut FluidParticipant| {
+        p.configure(&Configure {
+            version: PROTOCOL_VERSION,
+            scene: FLEX.to_string(),
+            threads: 0,
+        })
+        .unwrap()
+        .mesh
+        .len()
+    };
+    let adv = |n: usize, disp: f64| Advance {
+        version: PROTOCOL_VERSION,
+        window: 0,
+        iteration: 0,
+        t: 0.0,
+        dt: 0.01,
+        fields: vec![
+            Field::new(
+                "displacement",
+                3,
+                (0..n).flat_map(|_| [disp, 0.0, 0.0]).collect(),
+            ),
+            Field::new(
+                "velocity",
+                3,
+                (0..n).flat_map(|_| [disp / 0.01, 0.0, 0.0]).collect(),
+            ),
+        ],
+    };
+    let mut p = FluidParticipant::new();
+    let n = configure(&mut p);
+    p.write_checkpoint().unwrap();
+    let bytes = p.save_state().unwrap();
+    for d in [-0.002, -0.0021] {
+        p.advance(&adv(n, d)).unwrap();
+        p.read_checkpoint().unwrap();
+    }
+    p.load_state(&bytes).unwrap();
+    let r1 = p.advance(&adv(n, -0.00211)).unwrap();
+    let mut q = FluidParticipant::new();
+    configure(&mut q);
+    q.load_state(&bytes).unwrap();
+    let r2 = q.advance(&adv(n, -0.00211)).unwrap();
+    assert_eq!(r1, r2);
 }
