@@ -328,6 +328,17 @@ mod tests {
         assert!(ka < 60, "Aitken took {ka}");
     }
 
+    /// One window of four iterations of `h` from 0.
+    fn four_iterations(acc: &mut Accelerator) {
+        acc.start_window();
+        let mut x = vec![0.0; 3];
+        for _ in 0..4 {
+            let xt = h(&x);
+            x = acc.next(&x, &xt);
+        }
+        acc.end_window();
+    }
+
     #[test]
     fn iqn_reuse_makes_next_window_converge_in_one_step() {
         let mut acc = Accelerator::new(Method::IqnIls {
@@ -335,15 +346,9 @@ mod tests {
             reuse: 4,
             filter: 1e-10,
         });
-        acc.start_window();
         // Four iterations give three independent secant columns, enough for
         // the 3-dimensional linear map.
-        let mut x = vec![0.0; 3];
-        for _ in 0..4 {
-            let xt = h(&x);
-            x = acc.next(&x, &xt);
-        }
-        acc.end_window();
+        four_iterations(&mut acc);
         // Same linear map next window, from another start: the reused
         // Jacobian gives the fixed point at the first update.
         acc.start_window();
@@ -365,15 +370,8 @@ mod tests {
             filter: 1e-10,
         };
         let mut acc = Accelerator::new(iqn(4));
-        for _ in 0..2 {
-            acc.start_window();
-            let mut x = vec![0.0; 3];
-            for _ in 0..4 {
-                let xt = h(&x);
-                x = acc.next(&x, &xt);
-            }
-            acc.end_window();
-        }
+        four_iterations(&mut acc);
+        four_iterations(&mut acc);
         assert_eq!(acc.past.len(), 2);
         assert_eq!(acc.clone().with_method(iqn(4)).past.len(), 2);
         assert_eq!(acc.clone().with_method(iqn(1)).past.len(), 1);

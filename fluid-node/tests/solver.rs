@@ -427,26 +427,7 @@ fn participant_moves_the_patch_and_returns_pressure() {
     p.write_checkpoint().unwrap();
     // Push the wall inwards by 2 mm over 10 ms.
     let d = -0.002;
-    let adv = |t: f64, disp: f64| Advance {
-        version: PROTOCOL_VERSION,
-        window: 0,
-        iteration: 0,
-        t,
-        dt: 0.01,
-        fields: vec![
-            Field::new(
-                "displacement",
-                3,
-                (0..n).flat_map(|_| [disp, 0.0, 0.0]).collect(),
-            ),
-            Field::new(
-                "velocity",
-                3,
-                (0..n).flat_map(|_| [disp / 0.01, 0.0, 0.0]).collect(),
-            ),
-        ],
-    };
-    let r1 = p.advance(&adv(0.0, d)).unwrap();
+    let r1 = p.advance(&push_wall(n, d)).unwrap();
     assert_eq!(r1.fields[0].name, "pressure");
     assert_eq!(r1.fields[0].values.len(), n);
     assert!(r1.substeps >= 20);
@@ -471,7 +452,7 @@ fn participant_moves_the_patch_and_returns_pressure() {
     // two agree within the CG's relative residual of 1e-6 (1e-3 ρgH here,
     // as in `uncompacted_ppe_rows_give_the_same_pressures`).
     p.read_checkpoint().unwrap();
-    let r2 = p.advance(&adv(0.0, d)).unwrap();
+    let r2 = p.advance(&push_wall(n, d)).unwrap();
     let worst = r1.fields[0]
         .values
         .iter()
@@ -490,7 +471,8 @@ fn participant_moves_the_patch_and_returns_pressure() {
     assert_eq!(snap.points.len(), 20 * 10);
     let _ = x0;
     // Wrong field length is an error, not a panic.
-    let mut bad = adv(0.01, d);
+    let mut bad = push_wall(n, d);
+    bad.t = 0.01;
     bad.fields[0].values.pop();
     assert!(p.advance(&bad).is_err());
 }
@@ -531,26 +513,24 @@ fn uncompacted_ppe_rows_give_the_same_pressures() {
     assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
 }
 
-/// A window repeated from a checkpoint with a slightly different wall (an
-/// implicit coupling iteration) reuses the neighbour lists (the state at the
-/// start of each step is the same; the wall moves only in r*) and starts
-/// the PPE from the previous iterate's solution. Against a fresh solver that
-/// runs only the second window, cold: the interface pressures agree within
-/// 1e-3 of ρgH (the CG stops at a relative residual of 1e-6, as in the test
-/// above), and the repeat needs fewer PCG iterations per step.
-#[test]
-fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
-    let configure = |p: &mut FluidParticipant| {
-        p.configure(&Configure {
+/// A participant configured with [`FLEX`], and its interface point count.
+fn flex_participant() -> (FluidParticipant, usize) {
+    let mut p = FluidParticipant::new();
+    let n = p
+        .configure(&Configure {
             version: PROTOCOL_VERSION,
             scene: FLEX.to_string(),
             threads: 0,
         })
         .unwrap()
         .mesh
-        .len()
-    };
-    let adv = |n: usize, disp: f64| Advance {
+        .len();
+    (p, n)
+}
+
+/// The first 10 ms window of [`FLEX`] with the wall moved by `disp` (x).
+fn push_wall(n: usize, disp: f64) -> Advance {
+    Advance {
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,
@@ -568,7 +548,18 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
                 (0..n).flat_map(|_| [disp / 0.01, 0.0, 0.0]).collect(),
             ),
         ],
-    };
+    }
+}
+
+/// A window repeated from a checkpoint with a slightly different wall (an
+/// implicit coupling iteration) reuses the neighbour lists (the state at the
+/// start of each step is the same; the wall moves only in r*) and starts
+/// the PPE from the previous iterate's solution. Against a fresh solver that
+/// runs only the second window, cold: the interface pressures agree within
+/// 1e-3 of ρgH (the CG stops at a relative residual of 1e-6, as in the test
+/// above), and the repeat needs fewer PCG iterations per step.
+#[test]
+fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
     let stat = |r: &proto::AdvanceReply, name: &str| {
         r.stats
             .iter()
@@ -576,23 +567,21 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
             .map(|(_, v)| *v)
             .unwrap()
     };
-    let mut p = FluidParticipant::new();
-    let n = configure(&mut p);
+    let (mut p, n) = flex_participant();
     p.write_checkpoint().unwrap();
     // Two iterates of the window (the first one records its solutions), then
     // the one compared.
     for d in [-0.002, -0.0021] {
-        p.advance(&adv(n, d)).unwrap();
+        p.advance(&push_wall(n, d)).unwrap();
         p.read_checkpoint().unwrap();
     }
-    let warm = p.advance(&adv(n, -0.00211)).unwrap();
+    let warm = p.advance(&push_wall(n, -0.00211)).unwrap();
     let steps = warm.substeps as f64;
     assert_eq!(stat(&warm, "ppe_warm_started_steps"), steps);
     // Only the first sub-step starts from the same positions.
     assert_eq!(stat(&warm, "search_reused_steps"), 1.0);
-    let mut q = FluidParticipant::new();
-    configure(&mut q);
-    let cold = q.advance(&adv(n, -0.00211)).unwrap();
+    let (mut q, _) = flex_participant();
+    let cold = q.advance(&push_wall(n, -0.00211)).unwrap();
     assert_eq!(stat(&cold, "ppe_warm_started_steps"), 0.0);
     let (w, c) = (stat(&warm, "ppe_iterations"), stat(&cold, "ppe_iterations"));
     assert!(w < c, "PCG iterations per step: warm {w}, cold {c}");
@@ -675,48 +664,17 @@ fn a_changed_state_is_searched_again() {
 /// a fresh participant loading those bytes.
 #[test]
 fn load_state_drops_the_warm_starts() {
-    let configure = |p: &mut FluidParticipant| {
-        p.configure(&Configure {
-            version: PROTOCOL_VERSION,
-            scene: FLEX.to_string(),
-            threads: 0,
-        })
-        .unwrap()
-        .mesh
-        .len()
-    };
-    let adv = |n: usize, disp: f64| Advance {
-        version: PROTOCOL_VERSION,
-        window: 0,
-        iteration: 0,
-        t: 0.0,
-        dt: 0.01,
-        fields: vec![
-            Field::new(
-                "displacement",
-                3,
-                (0..n).flat_map(|_| [disp, 0.0, 0.0]).collect(),
-            ),
-            Field::new(
-                "velocity",
-                3,
-                (0..n).flat_map(|_| [disp / 0.01, 0.0, 0.0]).collect(),
-            ),
-        ],
-    };
-    let mut p = FluidParticipant::new();
-    let n = configure(&mut p);
+    let (mut p, n) = flex_participant();
     p.write_checkpoint().unwrap();
     let bytes = p.save_state().unwrap();
     for d in [-0.002, -0.0021] {
-        p.advance(&adv(n, d)).unwrap();
+        p.advance(&push_wall(n, d)).unwrap();
         p.read_checkpoint().unwrap();
     }
     p.load_state(&bytes).unwrap();
-    let r1 = p.advance(&adv(n, -0.00211)).unwrap();
-    let mut q = FluidParticipant::new();
-    configure(&mut q);
+    let r1 = p.advance(&push_wall(n, -0.00211)).unwrap();
+    let (mut q, _) = flex_participant();
     q.load_state(&bytes).unwrap();
-    let r2 = q.advance(&adv(n, -0.00211)).unwrap();
+    let r2 = q.advance(&push_wall(n, -0.00211)).unwrap();
     assert_eq!(r1, r2);
 }
