@@ -19,6 +19,8 @@ pub struct CellGrid {
     /// `cell_start[c]..cell_start[c + 1]` indexes `order` for cell c.
     pub cell_start: Vec<u32>,
     pub order: Vec<u32>,
+    /// The positions in `order` (the search reads them contiguously).
+    pub sorted_pos: Vec<[f64; 3]>,
     cell_of: Vec<u32>,
 }
 
@@ -84,6 +86,12 @@ impl CellGrid {
             *f += 1;
         }
         self.cell_of = cell_of;
+        self.sorted_pos.resize(pos.len(), [0.0; 3]);
+        let order = &self.order;
+        self.sorted_pos
+            .par_iter_mut()
+            .zip(order.par_iter())
+            .for_each(|(q, &i)| *q = pos[i as usize]);
     }
 }
 
@@ -137,9 +145,8 @@ impl Neighbors {
             ch.start.clear();
             ch.list.clear();
             ch.start.push(0);
-            for i in i0..i1 {
+            for (i, &pi) in pos.iter().enumerate().take(i1).skip(i0) {
                 if want(i) {
-                    let pi = pos[i];
                     let c = grid.coords(&pi);
                     let x0 = c[0].saturating_sub(m);
                     let x1 = (c[0] + m).min(d[0] - 1);
@@ -154,8 +161,7 @@ impl Neighbors {
                             let row = d[0] * (y + d[1] * z);
                             let s = grid.cell_start[row + x0] as usize;
                             let e = grid.cell_start[row + x1 + 1] as usize;
-                            for &j in &grid.order[s..e] {
-                                let pj = pos[j as usize];
+                            for (&j, pj) in grid.order[s..e].iter().zip(&grid.sorted_pos[s..e]) {
                                 let dx = pj[0] - pi[0];
                                 let dy = pj[1] - pi[1];
                                 let dz = pj[2] - pi[2];
