@@ -172,8 +172,9 @@ struct Scratch {
     /// and `read_checkpoint`: an implicit coupling iteration repeats the
     /// window's steps): from then on the two caches below are kept. A run
     /// that never checkpoints (fluid alone, explicit coupling, a benchmark
-    /// restoring a state with `set_state`) pays nothing.
-    repeats: bool,
+    /// restoring a state with `set_state`) pays nothing. Holds the step of
+    /// the state last checkpointed or restored.
+    repeat_from: Option<u64>,
     /// The positions and ids the neighbour lists were built from: a step
     /// repeated from the same state (the wall patch moves only in r*) reuses
     /// them instead of searching again; the lists are the same either way.
@@ -184,8 +185,6 @@ struct Scratch {
     /// `nbrs` holds the first step's lists right now.
     first_nbrs: Neighbors,
     nbrs_first: bool,
-    /// The step of the state last restored or checkpointed.
-    repeat_from: u64,
     /// PPE solutions by particle id of recent steps, keyed by (step, t):
     /// the warm start of the same step when it is repeated (the previous
     /// iterate's pressure is much closer than the state's).
@@ -370,8 +369,7 @@ impl Fluid {
                 k += 1;
             }
         }
-        sc.repeats = true;
-        sc.repeat_from = step;
+        sc.repeat_from = Some(step);
     }
 
     /// Drop the warm starts kept for repeated steps. Called when a state
@@ -380,7 +378,7 @@ impl Fluid {
     pub fn forget_warm_starts(&mut self) {
         let sc = &mut self.scratch;
         sc.warm_spare.extend(sc.warm.drain(..).map(|w| w.by_id));
-        self.scratch.search_valid = false;
+        sc.search_valid = false;
     }
 
     /// Largest distance of a fluid particle from its initial position, m.
@@ -596,7 +594,7 @@ impl Fluid {
             // The first step after a restored state starts from the same
             // positions every iteration: its lists are kept aside
             // (`first_nbrs`) while later sub-steps search into `nbrs`.
-            let first = sc.repeats && s.step == sc.repeat_from;
+            let first = sc.repeat_from == Some(s.step);
             let same = first
                 && sc.search_valid
                 && sc.search_pos.len() == s.pos.len()
@@ -1096,7 +1094,7 @@ impl Fluid {
         self.check(step, t_new)?;
         let sc = &mut self.scratch;
         let state = &mut self.state;
-        if sc.repeats {
+        if sc.repeat_from.is_some() {
             keep_warm_start(sc, state);
         }
         std::mem::swap(&mut state.pos, &mut sc.pos_new);
