@@ -121,6 +121,10 @@ pub enum Preconditioner {
     Jacobi,
     /// Block incomplete Cholesky IC(0), blocks of consecutive rows (cell order).
     BlockIc0,
+    /// Jacobi with deflation: the CG runs in the complement of a coarse
+    /// space of aggregates (rows grouped by cubes of `coarse_cell` spacings),
+    /// whose Galerkin matrix is factorized exactly every solve.
+    Deflated,
 }
 
 /// `[fluid.ppe]`.
@@ -146,9 +150,12 @@ pub struct PpeSpec {
     /// Iteration cap (default 1000).
     #[serde(default = "d_maxit")]
     pub max_iterations: u32,
-    /// "jacobi" (default) or "block_ic0".
+    /// "deflated" (default), "jacobi" or "block_ic0".
     #[serde(default = "d_pre")]
     pub preconditioner: Preconditioner,
+    /// Side of the deflation aggregates, in particle spacings (default 4).
+    #[serde(default = "d_coarse")]
+    pub coarse_cell: f64,
     /// Rows only for particles with an unknown pressure (default true).
     /// `false` gives free-surface, spilled and isolated particles an
     /// identity row (P = 0) too, only to measure what the compaction saves.
@@ -175,8 +182,11 @@ fn d_tol() -> f64 {
 fn d_maxit() -> u32 {
     1000
 }
+fn d_coarse() -> f64 {
+    4.0
+}
 fn d_pre() -> Preconditioner {
-    Preconditioner::Jacobi
+    Preconditioner::Deflated
 }
 
 impl Default for PpeSpec {
@@ -188,6 +198,7 @@ impl Default for PpeSpec {
             tolerance: d_tol(),
             max_iterations: d_maxit(),
             preconditioner: d_pre(),
+            coarse_cell: d_coarse(),
             compact_rows: true,
         }
     }
@@ -462,6 +473,9 @@ impl FluidSection {
         }
         if !(p.tolerance.is_finite() && p.tolerance > 0.0 && p.tolerance < 1.0) {
             return Err(doc.invalid("fluid.ppe.tolerance", "must be in (0, 1)"));
+        }
+        if !(p.coarse_cell.is_finite() && p.coarse_cell >= 1.0) {
+            return Err(doc.invalid("fluid.ppe.coarse_cell", "must be ≥ 1 (spacings)"));
         }
         if p.max_iterations == 0 {
             return Err(doc.invalid("fluid.ppe.max_iterations", "must be ≥ 1"));

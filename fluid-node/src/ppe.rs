@@ -25,6 +25,11 @@ pub struct Matrix {
     pub n: usize,
     pub chunks: Vec<ChunkCsr>,
     pub diag: Vec<f64>,
+    /// Aggregate of each row (the coarse space of the deflated CG, Z its
+    /// indicator matrix); empty when no deflation is asked for.
+    pub agg: Vec<u32>,
+    /// Number of aggregates; ids are `0..n_agg`, each used by some row.
+    pub n_agg: usize,
 }
 
 const BLOCK: usize = 4096;
@@ -68,6 +73,52 @@ impl Matrix {
                 dot
             })
             .collect();
+        partial.iter().sum()
+    }
+
+    /// y = A x, g = Zᵀ y into `d.g` (fixed groups of chunks, each with its
+    /// own bins, summed in order); returns Σ x_i y_i.
+    fn spmv_dot_restrict(&self, x: &[f64], y: &mut [f64], d: &mut Deflation) -> f64 {
+        const GROUPS: usize = 16;
+        let m = d.m;
+        let per = self.chunks.len().div_ceil(GROUPS).max(1);
+        let mut parts = self.split(y).into_iter();
+        let mut groups: Vec<Vec<&mut [f64]>> = Vec::with_capacity(GROUPS);
+        for _ in 0..self.chunks.len().div_ceil(per) {
+            groups.push(parts.by_ref().take(per).collect());
+        }
+        let ng = groups.len();
+        d.bins.resize(ng * m, 0.0);
+        let agg = &self.agg;
+        let partial: Vec<f64> = groups
+            .into_par_iter()
+            .zip(self.chunks.par_chunks(per))
+            .zip(d.bins.par_chunks_mut(m))
+            .map(|((ys, cs), bin)| {
+                bin.iter_mut().for_each(|v| *v = 0.0);
+                let mut dot = 0.0;
+                for (c, ys) in cs.iter().zip(ys) {
+                    for (k, yk) in ys.iter_mut().enumerate() {
+                        let r = c.row0 + k;
+                        let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
+                        let mut acc = self.diag[r] * x[r];
+                        for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
+                            acc += v as f64 * x[j as usize];
+                        }
+                        *yk = acc;
+                        dot += x[r] * acc;
+                        bin[agg[r] as usize] += acc;
+                    }
+                }
+                dot
+            })
+            .collect();
+        d.g.copy_from_slice(&d.bins[..m]);
+        for b in 1..ng {
+            for (g, v) in d.g.iter_mut().zip(&d.bins[b * m..(b + 1) * m]) {
+                *g += v;
+            }
+        }
         partial.iter().sum()
     }
 
@@ -185,6 +236,245 @@ impl BlockIc {
     }
 }
 
+/// Coarse space of the deflated CG: Z, the indicator matrix of the row
+/// aggregates (`Matrix::agg`); AZ kept as CSR (a row touches a few
+/// aggregates); E = Zᵀ A Z factorized exactly as a band Cholesky factor
+/// (aggregates are numbered along the longest axis first, so E is banded).
+#[derive(Clone, Debug, Default)]
+struct Deflation {
+    m: usize,
+    az_start: Vec<u32>,
+    az_col: Vec<u32>,
+    az_val: Vec<f64>,
+    /// Half bandwidth of E and its lower band Cholesky factor: row I holds
+    /// L[I][I − bw ..= I] at `I (bw + 1)`.
+    bw: usize,
+    band: Vec<f64>,
+    /// Coarse vectors and per-block restriction bins.
+    g: Vec<f64>,
+    c: Vec<f64>,
+    bins: Vec<f64>,
+    parts: Vec<AzPart>,
+    /// Rows of each aggregate: `agg_rows[agg_start[I]..agg_start[I + 1]]`.
+    agg_start: Vec<u32>,
+    agg_rows: Vec<u32>,
+}
+
+/// One matrix chunk's rows of AZ, built in parallel.
+#[derive(Clone, Debug, Default)]
+struct AzPart {
+    len: Vec<u32>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+    stamp: Vec<u32>,
+    slot: Vec<u32>,
+}
+
+impl Deflation {
+    /// Build AZ and factorize E. False if E is not positive definite (the
+    /// caller then uses Jacobi alone).
+    fn setup(&mut self, a: &Matrix) -> bool {
+        let m = a.n_agg;
+        self.m = m;
+        if m == 0 || a.agg.len() != a.n {
+            return false;
+        }
+        let agg = &a.agg;
+        // AZ_iJ = Σ_{j ∈ J} A_ij, per chunk in parallel (a stamp per
+        // aggregate finds a row's entry in O(1)), then concatenated.
+        self.parts.resize_with(a.chunks.len(), AzPart::default);
+        self.parts
+            .par_iter_mut()
+            .zip(a.chunks.par_iter())
+            .for_each(|(part, c)| {
+                let rows = c.start.len().saturating_sub(1);
+                let mut len = std::mem::take(&mut part.len);
+                let mut col = std::mem::take(&mut part.col);
+                let mut val = std::mem::take(&mut part.val);
+                let mut stamp = std::mem::take(&mut part.stamp);
+                let mut slot = std::mem::take(&mut part.slot);
+                len.clear();
+                col.clear();
+                val.clear();
+                stamp.clear();
+                stamp.resize(m, u32::MAX);
+                slot.resize(m, 0);
+                for k in 0..rows {
+                    let r = c.row0 + k;
+                    let base = col.len();
+                    let ia = agg[r];
+                    stamp[ia as usize] = r as u32;
+                    slot[ia as usize] = base as u32;
+                    col.push(ia);
+                    val.push(a.diag[r]);
+                    let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
+                    for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
+                        let ja = agg[j as usize];
+                        let jj = ja as usize;
+                        if stamp[jj] == r as u32 {
+                            val[slot[jj] as usize] += v as f64;
+                        } else {
+                            stamp[jj] = r as u32;
+                            slot[jj] = col.len() as u32;
+                            col.push(ja);
+                            val.push(v as f64);
+                        }
+                    }
+                    len.push((col.len() - base) as u32);
+                }
+                part.len = len;
+                part.col = col;
+                part.val = val;
+                part.stamp = stamp;
+                part.slot = slot;
+            });
+        self.az_start.clear();
+        self.az_col.clear();
+        self.az_val.clear();
+        self.az_start.push(0);
+        let mut e = 0;
+        for part in &self.parts {
+            for &l in &part.len {
+                e += l;
+                self.az_start.push(e);
+            }
+            self.az_col.extend_from_slice(&part.col);
+            self.az_val.extend_from_slice(&part.val);
+        }
+        // Rows of each aggregate (counting sort), then E_IJ = Σ_{i ∈ I}
+        // AZ_iJ row by row of E in parallel (lower band).
+        self.agg_start.clear();
+        self.agg_start.resize(m + 1, 0);
+        for &g in agg {
+            self.agg_start[g as usize + 1] += 1;
+        }
+        for g in 0..m {
+            self.agg_start[g + 1] += self.agg_start[g];
+        }
+        self.agg_rows.resize(a.n, 0);
+        {
+            let mut next = self.agg_start.clone();
+            for (i, &g) in agg.iter().enumerate() {
+                self.agg_rows[next[g as usize] as usize] = i as u32;
+                next[g as usize] += 1;
+            }
+        }
+        let (st, cl) = (&self.az_start, &self.az_col);
+        let bw = (0..m)
+            .into_par_iter()
+            .map(|ia| {
+                let rows =
+                    &self.agg_rows[self.agg_start[ia] as usize..self.agg_start[ia + 1] as usize];
+                let mut b = 0;
+                for &i in rows {
+                    for &ja in &cl[st[i as usize] as usize..st[i as usize + 1] as usize] {
+                        b = b.max(ia.saturating_sub(ja as usize));
+                    }
+                }
+                b
+            })
+            .max()
+            .unwrap_or(0);
+        self.bw = bw;
+        let w = bw + 1;
+        self.band.clear();
+        self.band.resize(m * w, 0.0);
+        {
+            let (rows_of, rs) = (&self.agg_rows, &self.agg_start);
+            let vl = &self.az_val;
+            self.band
+                .par_chunks_mut(w)
+                .enumerate()
+                .for_each(|(ia, brow)| {
+                    let rows = &rows_of[rs[ia] as usize..rs[ia + 1] as usize];
+                    for &i in rows {
+                        let (s, e) = (st[i as usize] as usize, st[i as usize + 1] as usize);
+                        for (&ja, &v) in cl[s..e].iter().zip(&vl[s..e]) {
+                            let ja = ja as usize;
+                            if ja <= ia {
+                                brow[ja + bw - ia] += v;
+                            }
+                        }
+                    }
+                });
+        }
+        // In-place band Cholesky, L[i][j] at i w + (j + bw − i).
+        for i in 0..m {
+            let j0 = i.saturating_sub(bw);
+            for j in j0..=i {
+                let k0 = j0.max(j.saturating_sub(bw));
+                let (ri, rj) = (i * w + bw - i, j * w + bw - j);
+                let li = &self.band[ri + k0..ri + j];
+                let lj = &self.band[rj + k0..rj + j];
+                let s: f64 = li.iter().zip(lj).map(|(p, q)| p * q).sum();
+                let sum = self.band[ri + j] - s;
+                if i == j {
+                    if sum.is_nan() || sum <= 0.0 {
+                        return false;
+                    }
+                    self.band[ri + i] = sum.sqrt();
+                } else {
+                    self.band[ri + j] = sum / self.band[rj + j];
+                }
+            }
+        }
+        self.g.resize(m, 0.0);
+        self.c.resize(m, 0.0);
+        true
+    }
+
+    /// c = E⁻¹ g (band forward and back substitution).
+    fn solve(&mut self) {
+        let (m, bw) = (self.m, self.bw);
+        let w = bw + 1;
+        let band = &self.band;
+        let c = &mut self.c;
+        for i in 0..m {
+            let k0 = i.saturating_sub(bw);
+            let row = &band[i * w + bw - i + k0..i * w + bw + 1];
+            let (l, d) = row.split_at(i - k0);
+            let s: f64 = l.iter().zip(&c[k0..i]).map(|(p, q)| p * q).sum();
+            c[i] = (self.g[i] - s) / d[0];
+        }
+        for i in (0..m).rev() {
+            let k0 = i.saturating_sub(bw);
+            let row = &band[i * w + bw - i + k0..i * w + bw + 1];
+            let (l, d) = row.split_at(i - k0);
+            let ci = c[i] / d[0];
+            c[i] = ci;
+            for (ck, lk) in c[k0..i].iter_mut().zip(l) {
+                *ck -= lk * ci;
+            }
+        }
+    }
+
+    /// g = Zᵀ v (sequential: one add per row).
+    fn restrict(&mut self, agg: &[u32], v: &[f64]) {
+        self.g.iter_mut().for_each(|g| *g = 0.0);
+        for (&a, &vi) in agg.iter().zip(v) {
+            self.g[a as usize] += vi;
+        }
+    }
+
+    /// (AZ c)_i.
+    #[inline]
+    fn az_c(&self, i: usize) -> f64 {
+        let (s, e) = (self.az_start[i] as usize, self.az_start[i + 1] as usize);
+        self.az_col[s..e]
+            .iter()
+            .zip(&self.az_val[s..e])
+            .map(|(&jj, &v)| v * self.c[jj as usize])
+            .sum()
+    }
+
+    /// r −= AZ c.
+    fn sub_az_c(&self, r: &mut [f64]) {
+        r.par_iter_mut()
+            .enumerate()
+            .for_each(|(i, ri)| *ri -= self.az_c(i));
+    }
+}
+
 /// Work vectors of the CG (kept between solves to avoid allocation).
 #[derive(Clone, Debug, Default)]
 pub struct CgWork {
@@ -196,6 +486,7 @@ pub struct CgWork {
     blocks: Vec<BlockIc>,
     /// Per block: IC(0) factor usable (else Jacobi on the block).
     ic_ok: Vec<bool>,
+    defl: Deflation,
 }
 
 /// Outcome of a solve.
@@ -222,7 +513,7 @@ pub fn pcg_jacobi(
 /// z = M⁻¹ r; returns Σ r z (deterministic: per chunk, then in order).
 fn precondition(a: &Matrix, pre: Preconditioner, w: &mut CgWork) -> f64 {
     match pre {
-        Preconditioner::Jacobi => {
+        Preconditioner::Jacobi | Preconditioner::Deflated => {
             let (r, inv) = (&w.r, &w.inv_diag);
             let partial: Vec<f64> =
                 w.z.par_chunks_mut(BLOCK)
@@ -271,6 +562,15 @@ fn precondition(a: &Matrix, pre: Preconditioner, w: &mut CgWork) -> f64 {
 /// |r| ≤ tol |b|. `BlockIc0`: block Jacobi with an IC(0) factor of each
 /// chunk's diagonal block (chunks are consecutive cell-ordered particles, so
 /// the blocks hold most of the coupling), factorized per solve, in parallel.
+///
+/// `Deflated`: Jacobi-preconditioned deflated CG, variant DEF1 of Tang,
+/// Nabben, Vuik & Erlangga (J. Sci. Comput. 39, 2009), with the aggregates
+/// of `a.agg` as the deflation space Z. With Q = Z E⁻¹ Zᵀ, E = Zᵀ A Z and
+/// P = I − A Q, CG runs on P A x = P b, whose operator has the smooth,
+/// slowly converging error modes of the aggregates removed, and the answer
+/// is Q b + Pᵀ x. Its residual P (b − A x) is the true residual of that
+/// answer, so the stopping test is the same as for the other choices; the
+/// true residual is also recomputed at the end and reported.
 pub fn pcg(
     a: &Matrix,
     b: &[f64],
@@ -306,28 +606,39 @@ pub fn pcg(
             .map(|(blk, c)| blk.factor(a, c))
             .collect();
     }
-    // r = b − A x, z = M⁻¹ r, p = z.
+    let deflate = pre == Preconditioner::Deflated && w.defl.setup(a);
+    // Deflated or not, the smoother is Jacobi.
+    let pre = if pre == Preconditioner::Deflated {
+        Preconditioner::Jacobi
+    } else {
+        pre
+    };
+    // r = b − A x (deflated: r = P (b − A x)).
     a.spmv(x, &mut w.q);
-    let partial: Vec<f64> =
-        w.r.par_chunks_mut(BLOCK)
-            .enumerate()
-            .map(|(bi, r)| {
-                let o = bi * BLOCK;
-                let mut rr = 0.0;
-                for k in 0..r.len() {
-                    r[k] = b[o + k] - w.q[o + k];
-                    rr += r[k] * r[k];
-                }
-                rr
-            })
-            .collect();
-    let mut rr: f64 = partial.iter().sum();
+    w.r.par_iter_mut()
+        .zip(b.par_iter().zip(w.q.par_iter()))
+        .for_each(|(r, (b, q))| *r = b - q);
+    if deflate {
+        w.defl.restrict(&a.agg, &w.r);
+        w.defl.solve();
+        w.defl.sub_az_c(&mut w.r);
+    }
+    let mut rr = dot(&w.r, &w.r);
     let mut rz = precondition(a, pre, w);
     w.p.copy_from_slice(&w.z);
     let target = tol * bnorm;
     let mut it = 0;
     while rr.sqrt() > target && it < max_iter {
-        let pq = a.spmv_dot(&w.p, &mut w.q);
+        // q = A p (deflated: with Zᵀ q in the same pass; then
+        // P A p = q − AZ E⁻¹ Zᵀ q and (p, P A p) = (p, q) − (Zᵀ q)·c).
+        let pq = if deflate {
+            let pq = a.spmv_dot_restrict(&w.p, &mut w.q, &mut w.defl);
+            w.defl.solve();
+            let gc: f64 = w.defl.g.iter().zip(&w.defl.c).map(|(g, c)| g * c).sum();
+            pq - gc
+        } else {
+            a.spmv_dot(&w.p, &mut w.q)
+        };
         if pq.is_nan() || pq <= 0.0 {
             break;
         }
@@ -335,9 +646,11 @@ pub fn pcg(
         let p = &w.p;
         let q = &w.q;
         // Jacobi is applied in the same pass as the x and r updates (one
-        // sweep over the vectors); other preconditioners after it.
+        // sweep over the vectors), and so is the deflated operator's
+        // − AZ c; other preconditioners after it.
         let jacobi = pre == Preconditioner::Jacobi;
         let inv = &w.inv_diag;
+        let d = &w.defl;
         let partial: Vec<(f64, f64)> = x
             .par_chunks_mut(BLOCK)
             .zip(w.r.par_chunks_mut(BLOCK))
@@ -347,8 +660,13 @@ pub fn pcg(
                 let o = bi * BLOCK;
                 let (mut rr, mut rz) = (0.0, 0.0);
                 for k in 0..r.len() {
+                    let wk = if deflate {
+                        q[o + k] - d.az_c(o + k)
+                    } else {
+                        q[o + k]
+                    };
                     xs[k] += alpha * p[o + k];
-                    r[k] -= alpha * q[o + k];
+                    r[k] -= alpha * wk;
                     rr += r[k] * r[k];
                     if jacobi {
                         z[k] = inv[o + k] * r[k];
@@ -374,6 +692,22 @@ pub fn pcg(
             }
         });
         it += 1;
+    }
+    if deflate {
+        // x ← Q b + Pᵀ x = x + Z E⁻¹ Zᵀ (b − A x); its residual
+        // (b − A x) − AZ c, recomputed.
+        a.spmv(x, &mut w.q);
+        w.r.par_iter_mut()
+            .zip(b.par_iter().zip(w.q.par_iter()))
+            .for_each(|(r, (b, q))| *r = b - q);
+        w.defl.restrict(&a.agg, &w.r);
+        w.defl.solve();
+        let (c, agg) = (&w.defl.c, &a.agg);
+        x.par_iter_mut()
+            .zip(agg.par_iter())
+            .for_each(|(x, &g)| *x += c[g as usize]);
+        w.defl.sub_az_c(&mut w.r);
+        rr = dot(&w.r, &w.r);
     }
     let rel = rr.sqrt() / bnorm;
     CgResult {
@@ -461,6 +795,131 @@ mod tests {
                 assert!(r.iterations <= 2, "{r:?}");
             }
         }
+    }
+
+    /// 2D five-point Laplacian on an `nx` × `ny` lattice with Dirichlet
+    /// values outside, rows in lexicographic order, chunks of 64 rows, and
+    /// aggregates of `side` × `side` nodes.
+    fn lap2d(nx: usize, ny: usize, side: usize) -> Matrix {
+        let n = nx * ny;
+        let mut m = Matrix {
+            n,
+            diag: vec![4.0; n],
+            ..Default::default()
+        };
+        let mut r = 0;
+        while r < n {
+            let e = (r + 64).min(n);
+            let mut c = ChunkCsr {
+                row0: r,
+                start: vec![0],
+                ..Default::default()
+            };
+            for i in r..e {
+                let (x, y) = (i % nx, i / nx);
+                for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                    let (u, v) = (x as i64 + dx, y as i64 + dy);
+                    if u >= 0 && v >= 0 && (u as usize) < nx && (v as usize) < ny {
+                        c.col.push((v as usize * nx + u as usize) as u32);
+                        c.val.push(-1.0);
+                    }
+                }
+                c.start.push(c.col.len() as u32);
+            }
+            m.chunks.push(c);
+            r = e;
+        }
+        // Aggregates numbered along y first (the longer axis) then x.
+        let ax = nx.div_ceil(side);
+        m.agg = (0..n)
+            .map(|i| ((i / nx / side) * ax + (i % nx) / side) as u32)
+            .collect();
+        m.n_agg = ax * ny.div_ceil(side);
+        m
+    }
+
+    /// The deflated CG reaches the exact solution of a 2D Poisson problem
+    /// (to the CG tolerance; the residual it reports is recomputed from
+    /// the answer), in fewer than half the iterations of Jacobi, and from a
+    /// warm start as well as from zero. Jacobi-PCG needs O(n_x) iterations
+    /// here; the aggregates remove the smooth modes behind that count.
+    #[test]
+    fn deflated_cg_solves_poisson_2d_in_fewer_iterations() {
+        let (nx, ny) = (40, 60);
+        let a = lap2d(nx, ny, 4);
+        let n = nx * ny;
+        let xe: Vec<f64> = (0..n)
+            .map(|i| ((i % nx) as f64 * 0.21).sin() + ((i / nx) as f64 * 0.07).cos())
+            .collect();
+        let mut b = vec![0.0; n];
+        a.spmv(&xe, &mut b);
+        let mut w = CgWork::default();
+        let mut xj = vec![0.0; n];
+        let rj = pcg(&a, &b, &mut xj, 1e-10, 2000, Preconditioner::Jacobi, &mut w);
+        let mut xd = vec![0.0; n];
+        let rd = pcg(
+            &a,
+            &b,
+            &mut xd,
+            1e-10,
+            2000,
+            Preconditioner::Deflated,
+            &mut w,
+        );
+        assert!(rj.converged && rd.converged, "{rj:?} {rd:?}");
+        assert!(
+            2 * rd.iterations < rj.iterations,
+            "deflated {} vs Jacobi {} iterations",
+            rd.iterations,
+            rj.iterations
+        );
+        let mut ax = vec![0.0; n];
+        a.spmv(&xd, &mut ax);
+        let res = ax
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let bn = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(
+            (res / bn - rd.relative_residual).abs() < 1e-12,
+            "{res} {rd:?}"
+        );
+        for i in 0..n {
+            assert!((xd[i] - xe[i]).abs() < 1e-7, "{i}: {} vs {}", xd[i], xe[i]);
+        }
+        // Warm start from a perturbed solution.
+        let mut xw: Vec<f64> = xe.iter().map(|v| v + 1e-3).collect();
+        let rw = pcg(
+            &a,
+            &b,
+            &mut xw,
+            1e-10,
+            2000,
+            Preconditioner::Deflated,
+            &mut w,
+        );
+        assert!(
+            rw.converged && rw.iterations <= rd.iterations,
+            "{rw:?} {rd:?}"
+        );
+        // Without aggregates it is Jacobi, bit for bit.
+        let mut plain = a.clone();
+        plain.agg.clear();
+        plain.n_agg = 0;
+        let mut xp = vec![0.0; n];
+        let rp = pcg(
+            &plain,
+            &b,
+            &mut xp,
+            1e-10,
+            2000,
+            Preconditioner::Deflated,
+            &mut w,
+        );
+        assert_eq!(rp, rj);
+        assert_eq!(xp, xj);
     }
 
     fn lap1d_one_chunk(n: usize) -> Matrix {

@@ -81,6 +81,8 @@ pub struct Params {
     pub tol: f64,
     pub max_iter: u32,
     pub preconditioner: Preconditioner,
+    /// Deflation aggregate side (spacings).
+    pub coarse_cell: f64,
     pub compact_rows: bool,
     pub beta: f64,
     pub beta_upper: f64,
@@ -156,6 +158,8 @@ struct Scratch {
     grid: CellGrid,
     nbrs: Neighbors,
     pstar: Vec<[f64; 3]>,
+    /// Deflation aggregate cell of each particle (u32::MAX: no PPE row).
+    agg_key: Vec<u32>,
     vstar: Vec<[f64; 3]>,
     pos_new: Vec<[f64; 3]>,
     vel_new: Vec<[f64; 3]>,
@@ -276,6 +280,7 @@ impl Fluid {
             tol: f.ppe.tolerance,
             max_iter: f.ppe.max_iterations,
             preconditioner: f.ppe.preconditioner,
+            coarse_cell: f.ppe.coarse_cell,
             compact_rows: f.ppe.compact_rows,
             beta: f.surface.beta,
             beta_upper: f.surface.beta_upper,
@@ -868,6 +873,55 @@ impl Fluid {
                     sc.x[r] = x;
                     r += 1;
                 }
+            }
+        }
+        // Deflation aggregates: PPE rows grouped by cubes of `coarse_cell`
+        // spacings, numbered along the grid's longest axis first (E banded).
+        mat.agg.clear();
+        mat.n_agg = 0;
+        if p.preconditioner == Preconditioner::Deflated {
+            let hc = p.coarse_cell * p.l0;
+            let mut dims = [1usize; 3];
+            for a in 0..dim {
+                dims[a] = ((ghi[a] - glo[a]) / hc).ceil().max(1.0) as usize + 1;
+            }
+            let slow = (0..dim).rev().max_by_key(|&a| dims[a]).unwrap_or(0);
+            let (o1, o2) = match slow {
+                0 => (1, 2),
+                1 => (0, 2),
+                _ => (0, 1),
+            };
+            let ncell = dims[0] * dims[1] * dims[2];
+            if ncell <= 1 << 24 {
+                let inv = 1.0 / hc;
+                let c = |x: &[f64; 3], a: usize| -> usize {
+                    (((x[a] - glo[a]) * inv).floor().max(0.0) as usize).min(dims[a] - 1)
+                };
+                let row_of = &sc.row_of;
+                sc.agg_key.resize(n, u32::MAX);
+                sc.agg_key.par_iter_mut().enumerate().for_each(|(i, k)| {
+                    *k = if row_of[i] == NONE {
+                        u32::MAX
+                    } else {
+                        let x = &pstar[i];
+                        ((c(x, slow) * dims[o1] + c(x, o1)) * dims[o2] + c(x, o2)) as u32
+                    };
+                });
+                let mut id = vec![u32::MAX; ncell];
+                mat.agg
+                    .extend(sc.agg_key.iter().copied().filter(|&k| k != u32::MAX));
+                for &k in &mat.agg {
+                    id[k as usize] = 0;
+                }
+                let mut m = 0u32;
+                for v in id.iter_mut() {
+                    if *v == 0 {
+                        *v = m;
+                        m += 1;
+                    }
+                }
+                mat.agg.par_iter_mut().for_each(|a| *a = id[*a as usize]);
+                mat.n_agg = m as usize;
             }
         }
         st.time_assemble = t2.elapsed().as_secs_f64();

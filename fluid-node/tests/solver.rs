@@ -513,6 +513,63 @@ fn uncompacted_ppe_rows_give_the_same_pressures() {
     assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
 }
 
+/// `ppe.preconditioner = "deflated"` (Jacobi with aggregate deflation) solves
+/// the same PPE as Jacobi: after 40 steps of the 2D dam break (a/20) and of
+/// the 3D hydrostatic tank every pressure (matched by particle id) agrees
+/// within 1e-3 of ρgH (both stop at the relative residual 1e-6 and the
+/// pressures feed back into the motion, so they differ by more than
+/// rounding), and the deflated CG takes fewer iterations: under half on the
+/// dam break (measured 658 against 3,013), fewer on the small 6 × 6 × 8
+/// tank, where 4-spacing aggregates are barely coarser (637 against 925).
+#[test]
+fn deflated_ppe_gives_the_same_pressures_in_fewer_iterations() {
+    let run = |text: &str, sets: &[&str], t: f64| {
+        let mut f = fluid(text, sets);
+        let mut its = 0u64;
+        f.advance_to(t, None, |st| {
+            assert!(st.ppe_converged, "{st:?}");
+            its += st.ppe_iterations as u64;
+        })
+        .unwrap();
+        let s = f.state();
+        let mut by_id = vec![0.0; s.pressure.len()];
+        for (i, &id) in s.id.iter().enumerate() {
+            by_id[id as usize] = s.pressure[i];
+        }
+        (by_id, its)
+    };
+    for (text, spacing, t, h, factor) in [
+        (DAM_2D, "fluid.spacing=0.005", 0.004, 0.2, 2),
+        (HYDRO_3D, "fluid.spacing=0.01", 0.02, 0.08, 1),
+    ] {
+        let (a, it_a) = run(text, &[spacing, r#"fluid.ppe.preconditioner="jacobi""#], t);
+        let (b, it_b) = run(
+            text,
+            &[
+                spacing,
+                r#"fluid.ppe.preconditioner="deflated""#,
+                "fluid.ppe.coarse_cell=4",
+            ],
+            t,
+        );
+        let scale = 1000.0 * 9.81 * h;
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-3 * scale,
+            "largest pressure difference {worst} Pa"
+        );
+        assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
+        assert!(
+            factor * it_b < it_a,
+            "{spacing}: iterations deflated {it_b}, Jacobi {it_a}"
+        );
+    }
+}
+
 /// A participant configured with [`FLEX`], and its interface point count.
 fn flex_participant() -> (FluidParticipant, usize) {
     let mut p = FluidParticipant::new();
