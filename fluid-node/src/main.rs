@@ -138,6 +138,10 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let doc = SceneDoc::load(scene_path, sets)?;
     let (sc, mut fluid) = build(&doc)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    // The scene as run (overrides applied), as `coupler run` keeps it:
+    // `coupler compare` and `coupler plot` read the probe kinds from it.
+    std::fs::write(out.join("scene.toml"), &doc.text)
+        .with_context(|| format!("cannot write {}", out.join("scene.toml").display()))?;
     let cols = fluid.probe_columns();
     let mut writer = ProbeWriter::create(out, cols)
         .with_context(|| format!("cannot write {}", out.join("probes.csv").display()))?;

@@ -266,8 +266,6 @@ struct AzPart {
     len: Vec<u32>,
     col: Vec<u32>,
     val: Vec<f64>,
-    stamp: Vec<u32>,
-    slot: Vec<u32>,
 }
 
 impl Deflation {
@@ -276,58 +274,56 @@ impl Deflation {
     fn setup(&mut self, a: &Matrix) -> bool {
         let m = a.n_agg;
         self.m = m;
-        if m == 0 || a.agg.len() != a.n {
+        if m == 0 || a.agg.len() != a.n || a.agg.iter().any(|&g| g as usize >= m) {
             return false;
         }
         let agg = &a.agg;
         // AZ_iJ = Σ_{j ∈ J} A_ij, per chunk in parallel (a stamp per
         // aggregate finds a row's entry in O(1)), then concatenated.
         self.parts.resize_with(a.chunks.len(), AzPart::default);
+        // Stamps are row indices, unique within a solve, so a worker's
+        // stamp array is shared by all the chunks it builds.
         self.parts
             .par_iter_mut()
             .zip(a.chunks.par_iter())
-            .for_each(|(part, c)| {
-                let rows = c.start.len().saturating_sub(1);
-                let mut len = std::mem::take(&mut part.len);
-                let mut col = std::mem::take(&mut part.col);
-                let mut val = std::mem::take(&mut part.val);
-                let mut stamp = std::mem::take(&mut part.stamp);
-                let mut slot = std::mem::take(&mut part.slot);
-                len.clear();
-                col.clear();
-                val.clear();
-                stamp.clear();
-                stamp.resize(m, u32::MAX);
-                slot.resize(m, 0);
-                for k in 0..rows {
-                    let r = c.row0 + k;
-                    let base = col.len();
-                    let ia = agg[r];
-                    stamp[ia as usize] = r as u32;
-                    slot[ia as usize] = base as u32;
-                    col.push(ia);
-                    val.push(a.diag[r]);
-                    let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
-                    for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
-                        let ja = agg[j as usize];
-                        let jj = ja as usize;
-                        if stamp[jj] == r as u32 {
-                            val[slot[jj] as usize] += v as f64;
-                        } else {
-                            stamp[jj] = r as u32;
-                            slot[jj] = col.len() as u32;
-                            col.push(ja);
-                            val.push(v as f64);
+            .for_each_init(
+                || (vec![u32::MAX; m], vec![0u32; m]),
+                |(stamp, slot), (part, c)| {
+                    let rows = c.start.len().saturating_sub(1);
+                    let mut len = std::mem::take(&mut part.len);
+                    let mut col = std::mem::take(&mut part.col);
+                    let mut val = std::mem::take(&mut part.val);
+                    len.clear();
+                    col.clear();
+                    val.clear();
+                    for k in 0..rows {
+                        let r = c.row0 + k;
+                        let base = col.len();
+                        let ia = agg[r];
+                        stamp[ia as usize] = r as u32;
+                        slot[ia as usize] = base as u32;
+                        col.push(ia);
+                        val.push(a.diag[r]);
+                        let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
+                        for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
+                            let ja = agg[j as usize];
+                            let jj = ja as usize;
+                            if stamp[jj] == r as u32 {
+                                val[slot[jj] as usize] += v as f64;
+                            } else {
+                                stamp[jj] = r as u32;
+                                slot[jj] = col.len() as u32;
+                                col.push(ja);
+                                val.push(v as f64);
+                            }
                         }
+                        len.push((col.len() - base) as u32);
                     }
-                    len.push((col.len() - base) as u32);
-                }
-                part.len = len;
-                part.col = col;
-                part.val = val;
-                part.stamp = stamp;
-                part.slot = slot;
-            });
+                    part.len = len;
+                    part.col = col;
+                    part.val = val;
+                },
+            );
         self.az_start.clear();
         self.az_col.clear();
         self.az_val.clear();
@@ -407,9 +403,12 @@ impl Deflation {
                 let li = &self.band[ri + k0..ri + j];
                 let lj = &self.band[rj + k0..rj + j];
                 let s: f64 = li.iter().zip(lj).map(|(p, q)| p * q).sum();
-                let sum = self.band[ri + j] - s;
+                let eij = self.band[ri + j];
+                let sum = eij - s;
                 if i == j {
-                    if sum.is_nan() || sum <= 0.0 {
+                    // Relative pivot test: a nearly singular E (a part of
+                    // the domain with no Dirichlet row) falls back too.
+                    if sum.is_nan() || sum <= 1e-12 * eij {
                         return false;
                     }
                     self.band[ri + i] = sum.sqrt();
@@ -613,101 +612,111 @@ pub fn pcg(
     } else {
         pre
     };
-    // r = b − A x (deflated: r = P (b − A x)).
-    a.spmv(x, &mut w.q);
-    w.r.par_iter_mut()
-        .zip(b.par_iter().zip(w.q.par_iter()))
-        .for_each(|(r, (b, q))| *r = b - q);
-    if deflate {
-        w.defl.restrict(&a.agg, &w.r);
-        w.defl.solve();
-        w.defl.sub_az_c(&mut w.r);
-    }
-    let mut rr = dot(&w.r, &w.r);
-    let mut rz = precondition(a, pre, w);
-    w.p.copy_from_slice(&w.z);
     let target = tol * bnorm;
     let mut it = 0;
-    while rr.sqrt() > target && it < max_iter {
-        // q = A p (deflated: with Zᵀ q in the same pass; then
-        // P A p = q − AZ E⁻¹ Zᵀ q and (p, P A p) = (p, q) − (Zᵀ q)·c).
-        let pq = if deflate {
-            let pq = a.spmv_dot_restrict(&w.p, &mut w.q, &mut w.defl);
-            w.defl.solve();
-            let gc: f64 = w.defl.g.iter().zip(&w.defl.c).map(|(g, c)| g * c).sum();
-            pq - gc
-        } else {
-            a.spmv_dot(&w.p, &mut w.q)
-        };
-        if pq.is_nan() || pq <= 0.0 {
-            break;
-        }
-        let alpha = rz / pq;
-        let p = &w.p;
-        let q = &w.q;
-        // Jacobi is applied in the same pass as the x and r updates (one
-        // sweep over the vectors), and so is the deflated operator's
-        // − AZ c; other preconditioners after it.
-        let jacobi = pre == Preconditioner::Jacobi;
-        let inv = &w.inv_diag;
-        let d = &w.defl;
-        let partial: Vec<(f64, f64)> = x
-            .par_chunks_mut(BLOCK)
-            .zip(w.r.par_chunks_mut(BLOCK))
-            .zip(w.z.par_chunks_mut(BLOCK))
-            .enumerate()
-            .map(|(bi, ((xs, r), z))| {
-                let o = bi * BLOCK;
-                let (mut rr, mut rz) = (0.0, 0.0);
-                for k in 0..r.len() {
-                    let wk = if deflate {
-                        q[o + k] - d.az_c(o + k)
-                    } else {
-                        q[o + k]
-                    };
-                    xs[k] += alpha * p[o + k];
-                    r[k] -= alpha * wk;
-                    rr += r[k] * r[k];
-                    if jacobi {
-                        z[k] = inv[o + k] * r[k];
-                        rz += r[k] * z[k];
-                    }
-                }
-                (rr, rz)
-            })
-            .collect();
-        rr = partial.iter().map(|v| v.0).sum();
-        let rz_new = if jacobi {
-            partial.iter().map(|v| v.1).sum()
-        } else {
-            precondition(a, pre, w)
-        };
-        let beta = rz_new / rz;
-        rz = rz_new;
-        let z = &w.z;
-        w.p.par_chunks_mut(BLOCK).enumerate().for_each(|(bi, p)| {
-            let o = bi * BLOCK;
-            for k in 0..p.len() {
-                p[k] = z[o + k] + beta * p[k];
-            }
-        });
-        it += 1;
-    }
-    if deflate {
-        // x ← Q b + Pᵀ x = x + Z E⁻¹ Zᵀ (b − A x); its residual
-        // (b − A x) − AZ c, recomputed.
+    let mut restarts = 0;
+    let mut rr;
+    // Deflated: if the recomputed residual of the answer is above the
+    // target (rounding drift of the recursive one), restart from it.
+    loop {
+        // r = b − A x (deflated: r = P (b − A x)).
         a.spmv(x, &mut w.q);
         w.r.par_iter_mut()
             .zip(b.par_iter().zip(w.q.par_iter()))
             .for_each(|(r, (b, q))| *r = b - q);
-        w.defl.restrict(&a.agg, &w.r);
-        w.defl.solve();
-        let (c, agg) = (&w.defl.c, &a.agg);
-        x.par_iter_mut()
-            .zip(agg.par_iter())
-            .for_each(|(x, &g)| *x += c[g as usize]);
-        w.defl.sub_az_c(&mut w.r);
+        if deflate {
+            w.defl.restrict(&a.agg, &w.r);
+            w.defl.solve();
+            w.defl.sub_az_c(&mut w.r);
+        }
         rr = dot(&w.r, &w.r);
+        let mut rz = precondition(a, pre, w);
+        w.p.copy_from_slice(&w.z);
+        while rr.sqrt() > target && it < max_iter {
+            // q = A p (deflated: with Zᵀ q in the same pass; then
+            // P A p = q − AZ E⁻¹ Zᵀ q and (p, P A p) = (p, q) − (Zᵀ q)·c).
+            let pq = if deflate {
+                let pq = a.spmv_dot_restrict(&w.p, &mut w.q, &mut w.defl);
+                w.defl.solve();
+                let gc: f64 = w.defl.g.iter().zip(&w.defl.c).map(|(g, c)| g * c).sum();
+                pq - gc
+            } else {
+                a.spmv_dot(&w.p, &mut w.q)
+            };
+            if pq.is_nan() || pq <= 0.0 {
+                break;
+            }
+            let alpha = rz / pq;
+            let p = &w.p;
+            let q = &w.q;
+            // Jacobi is applied in the same pass as the x and r updates (one
+            // sweep over the vectors), and so is the deflated operator's
+            // − AZ c; other preconditioners after it.
+            let jacobi = pre == Preconditioner::Jacobi;
+            let inv = &w.inv_diag;
+            let d = &w.defl;
+            let partial: Vec<(f64, f64)> = x
+                .par_chunks_mut(BLOCK)
+                .zip(w.r.par_chunks_mut(BLOCK))
+                .zip(w.z.par_chunks_mut(BLOCK))
+                .enumerate()
+                .map(|(bi, ((xs, r), z))| {
+                    let o = bi * BLOCK;
+                    let (mut rr, mut rz) = (0.0, 0.0);
+                    for k in 0..r.len() {
+                        let wk = if deflate {
+                            q[o + k] - d.az_c(o + k)
+                        } else {
+                            q[o + k]
+                        };
+                        xs[k] += alpha * p[o + k];
+                        r[k] -= alpha * wk;
+                        rr += r[k] * r[k];
+                        if jacobi {
+                            z[k] = inv[o + k] * r[k];
+                            rz += r[k] * z[k];
+                        }
+                    }
+                    (rr, rz)
+                })
+                .collect();
+            rr = partial.iter().map(|v| v.0).sum();
+            let rz_new = if jacobi {
+                partial.iter().map(|v| v.1).sum()
+            } else {
+                precondition(a, pre, w)
+            };
+            let beta = rz_new / rz;
+            rz = rz_new;
+            let z = &w.z;
+            w.p.par_chunks_mut(BLOCK).enumerate().for_each(|(bi, p)| {
+                let o = bi * BLOCK;
+                for k in 0..p.len() {
+                    p[k] = z[o + k] + beta * p[k];
+                }
+            });
+            it += 1;
+        }
+        if deflate {
+            // x ← Q b + Pᵀ x = x + Z E⁻¹ Zᵀ (b − A x); its residual
+            // (b − A x) − AZ c, recomputed.
+            a.spmv(x, &mut w.q);
+            w.r.par_iter_mut()
+                .zip(b.par_iter().zip(w.q.par_iter()))
+                .for_each(|(r, (b, q))| *r = b - q);
+            w.defl.restrict(&a.agg, &w.r);
+            w.defl.solve();
+            let (c, agg) = (&w.defl.c, &a.agg);
+            x.par_iter_mut()
+                .zip(agg.par_iter())
+                .for_each(|(x, &g)| *x += c[g as usize]);
+            w.defl.sub_az_c(&mut w.r);
+            rr = dot(&w.r, &w.r);
+        }
+        if !deflate || rr.sqrt() <= target || it >= max_iter || restarts >= 2 {
+            break;
+        }
+        restarts += 1;
     }
     let rel = rr.sqrt() / bnorm;
     CgResult {

@@ -158,8 +158,10 @@ struct Scratch {
     grid: CellGrid,
     nbrs: Neighbors,
     pstar: Vec<[f64; 3]>,
-    /// Deflation aggregate cell of each particle (u32::MAX: no PPE row).
+    /// Deflation aggregate cell of each particle (u32::MAX: no PPE row),
+    /// and the aggregate id of each coarse cell.
     agg_key: Vec<u32>,
+    agg_id: Vec<u32>,
     vstar: Vec<[f64; 3]>,
     pos_new: Vec<[f64; 3]>,
     vel_new: Vec<[f64; 3]>,
@@ -883,7 +885,13 @@ impl Fluid {
             let hc = p.coarse_cell * p.l0;
             let mut dims = [1usize; 3];
             for a in 0..dim {
-                dims[a] = ((ghi[a] - glo[a]) / hc).ceil().max(1.0) as usize + 1;
+                let d = ((ghi[a] - glo[a]) / hc).ceil();
+                // A non-finite or huge extent: no deflation (Jacobi).
+                dims[a] = if d.is_finite() && d < (1u64 << 24) as f64 {
+                    d.max(1.0) as usize + 1
+                } else {
+                    usize::MAX >> 8
+                };
             }
             let slow = (0..dim).rev().max_by_key(|&a| dims[a]).unwrap_or(0);
             let (o1, o2) = match slow {
@@ -891,7 +899,10 @@ impl Fluid {
                 1 => (0, 2),
                 _ => (0, 1),
             };
-            let ncell = dims[0] * dims[1] * dims[2];
+            let ncell = dims[0]
+                .checked_mul(dims[1])
+                .and_then(|v| v.checked_mul(dims[2]))
+                .unwrap_or(usize::MAX);
             if ncell <= 1 << 24 {
                 let inv = 1.0 / hc;
                 let c = |x: &[f64; 3], a: usize| -> usize {
@@ -907,7 +918,9 @@ impl Fluid {
                         ((c(x, slow) * dims[o1] + c(x, o1)) * dims[o2] + c(x, o2)) as u32
                     };
                 });
-                let mut id = vec![u32::MAX; ncell];
+                let id = &mut sc.agg_id;
+                id.clear();
+                id.resize(ncell, u32::MAX);
                 mat.agg
                     .extend(sc.agg_key.iter().copied().filter(|&k| k != u32::MAX));
                 for &k in &mat.agg {
@@ -920,6 +933,7 @@ impl Fluid {
                         m += 1;
                     }
                 }
+                let id = &sc.agg_id;
                 mat.agg.par_iter_mut().for_each(|a| *a = id[*a as usize]);
                 mat.n_agg = m as usize;
             }
