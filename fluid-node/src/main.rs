@@ -119,6 +119,7 @@ struct Totals {
     solve: f64,
     correct: f64,
     unconverged: u64,
+    fallback: u64,
 }
 
 impl Totals {
@@ -131,6 +132,7 @@ impl Totals {
         self.solve += s.time_solve;
         self.correct += s.time_correct;
         self.unconverged += (!s.ppe_converged) as u64;
+        self.fallback += s.ppe_deflation_fallback as u64;
     }
 }
 
@@ -223,6 +225,7 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
         "particles_total": ntot,
         "mean_ppe_iterations": tot.iters as f64 / steps,
         "ppe_unconverged_steps": tot.unconverged,
+        "ppe_deflation_fallback_steps": tot.fallback,
         "max_fluid_displacement_m": fluid.max_fluid_displacement(),
         "us_per_particle_step": us_pps,
         "ppe_share": (tot.assemble + tot.solve) / compute.max(1e-300),

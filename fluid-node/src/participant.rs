@@ -288,7 +288,7 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
         _ => None,
     };
     let (mut iters, mut maxit) = (0u64, 0u32);
-    let mut unconverged = 0u32;
+    let (mut unconverged, mut fallback) = (0u32, 0u32);
     let (mut warm, mut reused) = (0u32, 0u32);
     let substeps = fluid
         .advance_to(req.t + req.dt, patch, |st| {
@@ -297,6 +297,7 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             iters += st.ppe_iterations as u64;
             maxit = maxit.max(st.ppe_iterations);
             unconverged += (!st.ppe_converged) as u32;
+            fallback += st.ppe_deflation_fallback as u32;
         })
         .map_err(numerical)?;
     let pressure = fluid.interface_pressure();
@@ -319,6 +320,7 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             ),
             ("ppe_iterations_max".into(), maxit as f64),
             ("ppe_unconverged_steps".into(), unconverged as f64),
+            ("ppe_deflation_fallback_steps".into(), fallback as f64),
             // Sub-steps repeated from a checkpoint that reused the previous
             // iterate's PPE solution / neighbour lists.
             ("ppe_warm_started_steps".into(), warm as f64),

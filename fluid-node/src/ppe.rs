@@ -495,6 +495,9 @@ pub struct CgResult {
     /// |r| / |b| at exit.
     pub relative_residual: f64,
     pub converged: bool,
+    /// `Deflated` asked for but not possible (no aggregates, or E not
+    /// positive definite): the solve ran as Jacobi-PCG.
+    pub deflation_fallback: bool,
 }
 
 /// Jacobi-preconditioned CG (see [`pcg`]).
@@ -587,6 +590,7 @@ pub fn pcg(
             iterations: 0,
             relative_residual: 0.0,
             converged: true,
+            deflation_fallback: false,
         };
     }
     for v in [&mut w.r, &mut w.z, &mut w.p, &mut w.q, &mut w.inv_diag] {
@@ -606,6 +610,7 @@ pub fn pcg(
             .collect();
     }
     let deflate = pre == Preconditioner::Deflated && w.defl.setup(a);
+    let deflation_fallback = pre == Preconditioner::Deflated && !deflate;
     // Deflated or not, the smoother is Jacobi.
     let pre = if pre == Preconditioner::Deflated {
         Preconditioner::Jacobi
@@ -723,6 +728,7 @@ pub fn pcg(
         iterations: it,
         relative_residual: rel,
         converged: rel <= tol,
+        deflation_fallback,
     }
 }
 
@@ -927,7 +933,14 @@ mod tests {
             Preconditioner::Deflated,
             &mut w,
         );
-        assert_eq!(rp, rj);
+        assert!(rp.deflation_fallback && !rd.deflation_fallback && !rj.deflation_fallback);
+        assert_eq!(
+            CgResult {
+                deflation_fallback: false,
+                ..rp
+            },
+            rj
+        );
         assert_eq!(xp, xj);
     }
 

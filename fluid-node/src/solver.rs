@@ -124,6 +124,8 @@ pub struct StepStats {
     pub ppe_iterations: u32,
     pub ppe_residual: f64,
     pub ppe_converged: bool,
+    /// The deflated CG fell back to Jacobi at this step.
+    pub ppe_deflation_fallback: bool,
     pub ppe_rows: usize,
     pub surface: usize,
     /// Wall-clock seconds: neighbour search, explicit part, PPE assembly, PPE solve, correction.
@@ -955,6 +957,7 @@ impl Fluid {
         st.ppe_iterations = res.iterations;
         st.ppe_residual = res.relative_residual;
         st.ppe_converged = res.converged;
+        st.ppe_deflation_fallback = res.deflation_fallback;
         st.time_solve = t3.elapsed().as_secs_f64();
         let t4 = Instant::now();
 
