@@ -51,6 +51,18 @@ impl Matrix {
         out
     }
 
+    /// (A x) of row `k` of chunk `c`.
+    #[inline]
+    fn row_times(&self, c: &ChunkCsr, k: usize, x: &[f64]) -> f64 {
+        let r = c.row0 + k;
+        let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
+        let mut acc = self.diag[r] * x[r];
+        for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
+            acc += v as f64 * x[j as usize];
+        }
+        acc
+    }
+
     /// y = A x; returns Σ x_i y_i (deterministic: per chunk, then in order).
     pub fn spmv_dot(&self, x: &[f64], y: &mut [f64]) -> f64 {
         let parts = self.split(y);
@@ -62,11 +74,7 @@ impl Matrix {
                 let mut dot = 0.0;
                 for (k, yk) in ys.iter_mut().enumerate() {
                     let r = c.row0 + k;
-                    let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
-                    let mut acc = self.diag[r] * x[r];
-                    for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
-                        acc += v as f64 * x[j as usize];
-                    }
+                    let acc = self.row_times(c, k, x);
                     *yk = acc;
                     dot += x[r] * acc;
                 }
@@ -100,11 +108,7 @@ impl Matrix {
                 for (c, ys) in cs.iter().zip(ys) {
                     for (k, yk) in ys.iter_mut().enumerate() {
                         let r = c.row0 + k;
-                        let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
-                        let mut acc = self.diag[r] * x[r];
-                        for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
-                            acc += v as f64 * x[j as usize];
-                        }
+                        let acc = self.row_times(c, k, x);
                         *yk = acc;
                         dot += x[r] * acc;
                         bin[agg[r] as usize] += acc;
@@ -736,28 +740,25 @@ pub fn pcg(
 mod tests {
     use super::*;
 
-    /// 1D Dirichlet Laplacian tridiag(−1, 2, −1) split in chunks of 3 rows.
-    fn lap1d(n: usize) -> Matrix {
+    /// Rows with diagonal `d` and −1 at the columns `nb(i)`, in chunks of
+    /// `chunk` rows.
+    fn stencil(n: usize, d: f64, chunk: usize, nb: impl Fn(usize) -> Vec<usize>) -> Matrix {
         let mut m = Matrix {
             n,
-            diag: vec![2.0; n],
+            diag: vec![d; n],
             ..Default::default()
         };
         let mut r = 0;
         while r < n {
-            let e = (r + 3).min(n);
+            let e = (r + chunk).min(n);
             let mut c = ChunkCsr {
                 row0: r,
                 start: vec![0],
                 ..Default::default()
             };
             for i in r..e {
-                if i > 0 {
-                    c.col.push(i as u32 - 1);
-                    c.val.push(-1.0);
-                }
-                if i + 1 < n {
-                    c.col.push(i as u32 + 1);
+                for j in nb(i) {
+                    c.col.push(j as u32);
                     c.val.push(-1.0);
                 }
                 c.start.push(c.col.len() as u32);
@@ -766,6 +767,16 @@ mod tests {
             r = e;
         }
         m
+    }
+
+    /// 1D Dirichlet Laplacian tridiag(−1, 2, −1) split in chunks of 3 rows.
+    fn lap1d(n: usize) -> Matrix {
+        stencil(n, 2.0, 3, |i| {
+            [i.wrapping_sub(1), i + 1]
+                .into_iter()
+                .filter(|&j| j < n)
+                .collect()
+        })
     }
 
     #[test]
@@ -817,33 +828,23 @@ mod tests {
     /// aggregates of `side` × `side` nodes.
     fn lap2d(nx: usize, ny: usize, side: usize) -> Matrix {
         let n = nx * ny;
-        let mut m = Matrix {
-            n,
-            diag: vec![4.0; n],
-            ..Default::default()
-        };
-        let mut r = 0;
-        while r < n {
-            let e = (r + 64).min(n);
-            let mut c = ChunkCsr {
-                row0: r,
-                start: vec![0],
-                ..Default::default()
-            };
-            for i in r..e {
-                let (x, y) = (i % nx, i / nx);
-                for (dx, dy) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
-                    let (u, v) = (x as i64 + dx, y as i64 + dy);
-                    if u >= 0 && v >= 0 && (u as usize) < nx && (v as usize) < ny {
-                        c.col.push((v as usize * nx + u as usize) as u32);
-                        c.val.push(-1.0);
-                    }
-                }
-                c.start.push(c.col.len() as u32);
+        let mut m = stencil(n, 4.0, 64, |i| {
+            let (x, y) = (i % nx, i / nx);
+            let mut v = Vec::new();
+            if x > 0 {
+                v.push(i - 1);
             }
-            m.chunks.push(c);
-            r = e;
-        }
+            if x + 1 < nx {
+                v.push(i + 1);
+            }
+            if y > 0 {
+                v.push(i - nx);
+            }
+            if y + 1 < ny {
+                v.push(i + nx);
+            }
+            v
+        });
         // Aggregates numbered along y first (the longer axis) then x.
         let ax = nx.div_ceil(side);
         m.agg = (0..n)

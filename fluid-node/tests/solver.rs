@@ -500,10 +500,16 @@ fn uncompacted_ppe_rows_give_the_same_pressures() {
     let (b, rows_b) = run("fluid.ppe.compact_rows=false");
     assert!(rows_b > rows_a, "rows {rows_b} (uncompacted) vs {rows_a}");
     assert_eq!(a.len(), b.len());
-    let scale = 1000.0 * 9.81 * 0.2;
+    same_pressures(&a, &b, 1000.0 * 9.81 * 0.2);
+}
+
+/// Pressures by particle id agree within 1e-3 of `scale` (ρgH), and some
+/// are above a tenth of it.
+fn same_pressures(a: &[f64], b: &[f64], scale: f64) {
+    assert_eq!(a.len(), b.len());
     let worst = a
         .iter()
-        .zip(&b)
+        .zip(b)
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
     assert!(
@@ -552,17 +558,7 @@ fn deflated_ppe_gives_the_same_pressures_in_fewer_iterations() {
             ],
             t,
         );
-        let scale = 1000.0 * 9.81 * h;
-        let worst = a
-            .iter()
-            .zip(&b)
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f64::max);
-        assert!(
-            worst < 1e-3 * scale,
-            "largest pressure difference {worst} Pa"
-        );
-        assert!(a.iter().any(|&p| p > 0.1 * scale), "no pressure at all");
+        same_pressures(&a, &b, 1000.0 * 9.81 * h);
         assert!(
             factor * it_b < it_a,
             "{spacing}: iterations deflated {it_b}, Jacobi {it_a}"
