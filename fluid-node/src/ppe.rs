@@ -564,6 +564,14 @@ fn precondition(a: &Matrix, pre: Preconditioner, w: &mut CgWork) -> f64 {
     }
 }
 
+/// r = b − A x (q as scratch).
+fn residual(a: &Matrix, b: &[f64], x: &[f64], w: &mut CgWork) {
+    a.spmv(x, &mut w.q);
+    w.r.par_iter_mut()
+        .zip(b.par_iter().zip(w.q.par_iter()))
+        .for_each(|(r, (b, q))| *r = b - q);
+}
+
 /// Preconditioned CG for A x = b from the initial guess in `x`; stops when
 /// |r| ≤ tol |b|. `BlockIc0`: block Jacobi with an IC(0) factor of each
 /// chunk's diagonal block (chunks are consecutive cell-ordered particles, so
@@ -629,10 +637,7 @@ pub fn pcg(
     // target (rounding drift of the recursive one), restart from it.
     loop {
         // r = b − A x (deflated: r = P (b − A x)).
-        a.spmv(x, &mut w.q);
-        w.r.par_iter_mut()
-            .zip(b.par_iter().zip(w.q.par_iter()))
-            .for_each(|(r, (b, q))| *r = b - q);
+        residual(a, b, x, w);
         if deflate {
             w.defl.restrict(&a.agg, &w.r);
             w.defl.solve();
@@ -709,10 +714,7 @@ pub fn pcg(
         if deflate {
             // x ← Q b + Pᵀ x = x + Z E⁻¹ Zᵀ (b − A x); its residual
             // (b − A x) − AZ c, recomputed.
-            a.spmv(x, &mut w.q);
-            w.r.par_iter_mut()
-                .zip(b.par_iter().zip(w.q.par_iter()))
-                .for_each(|(r, (b, q))| *r = b - q);
+            residual(a, b, x, w);
             w.defl.restrict(&a.agg, &w.r);
             w.defl.solve();
             let (c, agg) = (&w.defl.c, &a.agg);

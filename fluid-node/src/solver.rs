@@ -879,66 +879,18 @@ impl Fluid {
                 }
             }
         }
-        // Deflation aggregates: PPE rows grouped by cubes of `coarse_cell`
-        // spacings, numbered along the grid's longest axis first (E banded).
         mat.agg.clear();
         mat.n_agg = 0;
         if p.preconditioner == Preconditioner::Deflated {
-            let hc = p.coarse_cell * p.l0;
-            let mut dims = [1usize; 3];
-            for a in 0..dim {
-                let d = ((ghi[a] - glo[a]) / hc).ceil();
-                // A non-finite or huge extent: no deflation (Jacobi).
-                dims[a] = if d.is_finite() && d < (1u64 << 24) as f64 {
-                    d.max(1.0) as usize + 1
-                } else {
-                    usize::MAX >> 8
-                };
-            }
-            let slow = (0..dim).rev().max_by_key(|&a| dims[a]).unwrap_or(0);
-            let (o1, o2) = match slow {
-                0 => (1, 2),
-                1 => (0, 2),
-                _ => (0, 1),
-            };
-            let ncell = dims[0]
-                .checked_mul(dims[1])
-                .and_then(|v| v.checked_mul(dims[2]))
-                .unwrap_or(usize::MAX);
-            if ncell <= 1 << 24 {
-                let inv = 1.0 / hc;
-                let c = |x: &[f64; 3], a: usize| -> usize {
-                    (((x[a] - glo[a]) * inv).floor().max(0.0) as usize).min(dims[a] - 1)
-                };
-                let row_of = &sc.row_of;
-                sc.agg_key.resize(n, u32::MAX);
-                sc.agg_key.par_iter_mut().enumerate().for_each(|(i, k)| {
-                    *k = if row_of[i] == NONE {
-                        u32::MAX
-                    } else {
-                        let x = &pstar[i];
-                        ((c(x, slow) * dims[o1] + c(x, o1)) * dims[o2] + c(x, o2)) as u32
-                    };
-                });
-                let id = &mut sc.agg_id;
-                id.clear();
-                id.resize(ncell, u32::MAX);
-                mat.agg
-                    .extend(sc.agg_key.iter().copied().filter(|&k| k != u32::MAX));
-                for &k in &mat.agg {
-                    id[k as usize] = 0;
-                }
-                let mut m = 0u32;
-                for v in id.iter_mut() {
-                    if *v == 0 {
-                        *v = m;
-                        m += 1;
-                    }
-                }
-                let id = &sc.agg_id;
-                mat.agg.par_iter_mut().for_each(|a| *a = id[*a as usize]);
-                mat.n_agg = m as usize;
-            }
+            mat.n_agg = aggregate_rows(
+                pstar,
+                &sc.row_of,
+                (glo, ghi),
+                p.coarse_cell * p.l0,
+                dim,
+                (&mut sc.agg_key, &mut sc.agg_id),
+                &mut mat.agg,
+            );
         }
         st.time_assemble = t2.elapsed().as_secs_f64();
         if assemble_only {
@@ -1318,6 +1270,71 @@ impl Fluid {
 /// Keep this step's PPE solution (by particle id) as the warm start of the
 /// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
 /// ones before the last restored state are dropped by `set_state`.
+/// Deflation aggregates of the PPE rows (`row_of[i] != NONE`, in particle
+/// order): cubes of side `side` over the grid box, numbered along its
+/// longest axis first (so E = Zᵀ A Z is banded), empty cubes skipped. Writes
+/// each row's aggregate to `agg` and returns their number; 0 (no deflation)
+/// if the coarse grid would exceed 2²⁴ cells. `scratch`: the cube of each
+/// particle and the aggregate of each cube.
+fn aggregate_rows(
+    pos: &[[f64; 3]],
+    row_of: &[u32],
+    (lo, hi): ([f64; 3], [f64; 3]),
+    side: f64,
+    dim: usize,
+    (key, id): (&mut Vec<u32>, &mut Vec<u32>),
+    agg: &mut Vec<u32>,
+) -> usize {
+    const MAX_CELLS: usize = 1 << 24;
+    let mut dims = [1usize; 3];
+    for a in 0..dim {
+        let d = ((hi[a] - lo[a]) / side).ceil();
+        if !(d.is_finite() && d < MAX_CELLS as f64) {
+            return 0;
+        }
+        dims[a] = d.max(1.0) as usize + 1;
+    }
+    let ncell = match dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)) {
+        Some(n) if n <= MAX_CELLS => n,
+        _ => return 0,
+    };
+    let slow = (0..dim).rev().max_by_key(|&a| dims[a]).unwrap_or(0);
+    let (o1, o2) = match slow {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    };
+    let inv = 1.0 / side;
+    let c = |x: &[f64; 3], a: usize| -> usize {
+        (((x[a] - lo[a]) * inv).floor().max(0.0) as usize).min(dims[a] - 1)
+    };
+    key.resize(pos.len(), u32::MAX);
+    key.par_iter_mut().enumerate().for_each(|(i, k)| {
+        *k = if row_of[i] == NONE {
+            u32::MAX
+        } else {
+            let x = &pos[i];
+            ((c(x, slow) * dims[o1] + c(x, o1)) * dims[o2] + c(x, o2)) as u32
+        };
+    });
+    id.clear();
+    id.resize(ncell, u32::MAX);
+    agg.extend(key.iter().copied().filter(|&k| k != u32::MAX));
+    for &k in agg.iter() {
+        id[k as usize] = 0;
+    }
+    let mut m = 0u32;
+    for v in id.iter_mut() {
+        if *v == 0 {
+            *v = m;
+            m += 1;
+        }
+    }
+    let id = &*id;
+    agg.par_iter_mut().for_each(|a| *a = id[*a as usize]);
+    m as usize
+}
+
 fn keep_warm_start(sc: &mut Scratch, state: &FluidState) {
     let n = state.pos.len();
     let key = (state.step, state.t.to_bits());
