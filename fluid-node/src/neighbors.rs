@@ -43,8 +43,10 @@ impl CellGrid {
     pub fn coords(&self, p: &[f64; 3]) -> [usize; 3] {
         let mut c = [0usize; 3];
         for a in 0..3 {
-            let v = ((p[a] - self.lo[a]) * self.inv_h).floor();
-            // NaN → 0 (the caller detects NaN separately).
+            // Truncation is the floor here (v > 0); without `floor`, which
+            // is a library call on the baseline x86-64 target. NaN → 0 (the
+            // caller detects NaN separately).
+            let v = (p[a] - self.lo[a]) * self.inv_h;
             c[a] = if v > 0.0 {
                 (v as usize).min(self.dims[a] - 1)
             } else {
@@ -95,6 +97,77 @@ impl CellGrid {
     }
 }
 
+impl CellGrid {
+    /// Where the search (`Neighbors::build` with `radius`) can reach a
+    /// particle with `seed(i)`, for the positions `pos` just binned.
+    pub fn reach(&self, pos: &[[f64; 3]], radius: f64, seed: impl Fn(usize) -> bool) -> Reach {
+        // Coarse cells of m × m × m search cells (m: the cells scanned on
+        // each side, so m cells span at least `radius`): a seed within
+        // `radius` of a particle is in its coarse cell or an adjacent one.
+        let m = scan_cells(radius, self.inv_h);
+        let mut r = Reach::default();
+        for a in 0..3 {
+            r.to_coarse[a] = (0..self.dims[a]).map(|c| (c / m) as u32).collect();
+            r.dims[a] = self.dims[a].div_ceil(m);
+        }
+        let d = r.dims;
+        let mut seeds = vec![false; d[0] * d[1] * d[2]];
+        for (i, p) in pos.iter().enumerate() {
+            if seed(i) {
+                seeds[r.index(self, p)] = true;
+            }
+        }
+        r.mark = vec![false; seeds.len()];
+        let lo = |k: usize| k.saturating_sub(1);
+        for z in 0..d[2] {
+            for y in 0..d[1] {
+                for x in 0..d[0] {
+                    if !seeds[x + d[0] * (y + d[1] * z)] {
+                        continue;
+                    }
+                    for zz in lo(z)..=(z + 1).min(d[2] - 1) {
+                        for yy in lo(y)..=(y + 1).min(d[1] - 1) {
+                            let row = d[0] * (yy + d[1] * zz);
+                            r.mark[row + lo(x)..=row + (x + 1).min(d[0] - 1)].fill(true);
+                        }
+                    }
+                }
+            }
+        }
+        r
+    }
+}
+
+/// The result of `CellGrid::reach`.
+#[derive(Clone, Debug, Default)]
+pub struct Reach {
+    to_coarse: [Vec<u32>; 3],
+    dims: [usize; 3],
+    mark: Vec<bool>,
+}
+
+impl Reach {
+    #[inline(always)]
+    fn index(&self, grid: &CellGrid, p: &[f64; 3]) -> usize {
+        let c = grid.coords(p);
+        let t = &self.to_coarse;
+        let (x, y, z) = (t[0][c[0]], t[1][c[1]], t[2][c[2]]);
+        x as usize + self.dims[0] * (y as usize + self.dims[1] * z as usize)
+    }
+
+    /// False only when the particle at `p` has no seed within the radius
+    /// (true can be a false alarm: the test is by coarse cells).
+    #[inline(always)]
+    pub fn near(&self, grid: &CellGrid, p: &[f64; 3]) -> bool {
+        self.mark[self.index(grid, p)]
+    }
+}
+
+/// Cells scanned on each side of a particle's own cell for `radius`.
+fn scan_cells(radius: f64, inv_h: f64) -> usize {
+    ((radius * inv_h) - 1e-9).ceil().max(1.0) as usize
+}
+
 /// Neighbour lists of one chunk of particles.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkList {
@@ -118,6 +191,15 @@ impl Neighbors {
         &c.list[c.start[k] as usize..c.start[k + 1] as usize]
     }
 
+    /// Particle i's part of a per-pair array laid out like the lists (one
+    /// vector per chunk, aligned with its list).
+    #[inline(always)]
+    pub fn pair_slice<'a, T>(&self, per_pair: &'a [Vec<T>], i: usize) -> &'a [T] {
+        let c = &self.chunks[i / CHUNK];
+        let k = i % CHUNK;
+        &per_pair[i / CHUNK][c.start[k] as usize..c.start[k + 1] as usize]
+    }
+
     /// Total number of stored pairs.
     pub fn pairs(&self) -> usize {
         self.chunks.iter().map(|c| c.list.len()).sum()
@@ -138,7 +220,7 @@ impl Neighbors {
         let r2 = radius * radius;
         let d = grid.dims;
         // Cells scanned on each side: enough to cover `radius`.
-        let m = ((radius * grid.inv_h) - 1e-9).ceil().max(1.0) as usize;
+        let m = scan_cells(radius, grid.inv_h);
         self.chunks.par_iter_mut().enumerate().for_each(|(ci, ch)| {
             let i0 = ci * CHUNK;
             let i1 = (i0 + CHUNK).min(n);
@@ -202,6 +284,48 @@ mod tests {
             let mut nb = Neighbors::default();
             nb.build(&g, &pos, h, 3, |i| i % 3 != 0);
             check(&nb, &pos, h);
+        }
+    }
+
+    #[test]
+    fn reach_marks_every_particle_within_the_radius_of_a_seed() {
+        let mut s = 777u64;
+        let mut rnd = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        // Some particles outside the box (clamped into its border cells).
+        let pos: Vec<[f64; 3]> = (0..4000)
+            .map(|_| [rnd() * 2.2 - 0.1, rnd() * 1.5, rnd() * 1.0 - 0.2])
+            .collect();
+        let h = 0.21;
+        // Seeds: a few particles in the left quarter.
+        let seed = |i: usize, p: &[f64; 3]| i % 7 == 0 && p[0] < 0.5;
+        for (dim, cell) in [(3, 0.5 * h), (3, h), (2, 0.4 * h)] {
+            let pos: Vec<[f64; 3]> = pos
+                .iter()
+                .map(|p| [p[0], p[1], if dim == 3 { p[2] } else { 0.0 }])
+                .collect();
+            let mut g = CellGrid::new([0.0, 0.0, 0.0], [2.0, 1.5, 0.7], cell, dim);
+            g.bin(&pos);
+            let near = g.reach(&pos, h, |i| seed(i, &pos[i]));
+            let (mut marked, mut unmarked) = (0, 0);
+            for i in 0..pos.len() {
+                let close = (0..pos.len()).any(|j| {
+                    let d: f64 = (0..3).map(|a| (pos[j][a] - pos[i][a]).powi(2)).sum();
+                    seed(j, &pos[j]) && j != i && d < h * h
+                });
+                if near.near(&g, &pos[i]) {
+                    marked += 1;
+                } else {
+                    unmarked += 1;
+                    assert!(!close, "particle {i} has a seed within h but is not marked");
+                }
+            }
+            // It must also leave particles out, or it saves nothing.
+            assert!(unmarked > 1000 && marked > 0, "{marked} / {unmarked}");
         }
     }
 

@@ -168,6 +168,11 @@ struct Scratch {
     pos_new: Vec<[f64; 3]>,
     vel_new: Vec<[f64; 3]>,
     p_new: Vec<f64>,
+    /// W(|r*_j − r*_i|) of every listed pair with the number-density
+    /// radius, per neighbour-list chunk and aligned with its list (−1: out
+    /// of reach): computed once in the surface stage, read again by the
+    /// assembly (when the Laplacian radius is the same) and the correction.
+    wpair: Vec<Vec<f64>>,
     /// 1 = free surface (Dirichlet), 0 = PPE row (fluid/wall), 2 = dummy.
     surface: Vec<u8>,
     rhs: Vec<f64>,
@@ -629,8 +634,17 @@ impl Fluid {
                 }
                 sc.grid.bin(&s.pos);
                 let kind = &s.kind;
-                sc.nbrs
-                    .build(&sc.grid, &s.pos, h, dim, |i| kind[i] != Kind::Dummy);
+                // Wall particles with no fluid particle within h are dry:
+                // their lists would hold no fluid, so they are surface
+                // (P = 0, no PPE row) whatever else is in them. They get
+                // empty lists, which gives the same flags and rows.
+                let wet = sc.grid.reach(&s.pos, h, |i| kind[i] == Kind::Fluid);
+                let grid = &sc.grid;
+                sc.nbrs.build(grid, &s.pos, h, dim, |i| match kind[i] {
+                    Kind::Fluid => true,
+                    Kind::Wall => wet.near(grid, &s.pos[i]),
+                    Kind::Dummy => false,
+                });
                 if first {
                     sc.search_pos.clone_from(&s.pos);
                     sc.search_id.clone_from(&s.id);
@@ -712,59 +726,81 @@ impl Fluid {
         let src_n = gamma * p.rho / (dt * dt) / n0;
         sc.surface.resize(n, 0);
         sc.rhs.resize(n, 0.0);
+        sc.wpair.resize_with(nbrs.chunks.len(), Vec::new);
         let pstar = &sc.pstar;
         let vstar = &sc.vstar;
-        sc.surface
-            .par_iter_mut()
-            .zip(sc.rhs.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (surf, rhs))| {
-                if s.kind[i] == Kind::Dummy {
-                    *surf = 2;
-                    *rhs = 0.0;
-                    return;
-                }
-                let pi = pstar[i];
-                let vi = vstar[i];
-                let is_wall = s.kind[i] == Kind::Wall;
-                if !is_wall && spilled(&pi, &p) {
-                    // Spilled water is on its own surface (P = 0) and never a PPE row.
-                    *surf = 1;
-                    *rhs = 0.0;
-                    return;
-                }
-                let mut wet = false;
-                let (mut nd, mut div) = (0.0, 0.0);
-                let mut f = [0.0; 3];
-                for &j in nbrs.of(i) {
-                    let j = j as usize;
-                    let d = sub(&pstar[j], &pi);
+        let stage = |i: usize, wrow: &mut [f64]| -> (u8, f64) {
+            if s.kind[i] == Kind::Dummy {
+                return (2, 0.0);
+            }
+            let pi = pstar[i];
+            let vi = vstar[i];
+            let is_wall = s.kind[i] == Kind::Wall;
+            if !is_wall && spilled(&pi, &p) {
+                // Spilled water is on its own surface (P = 0) and never a
+                // PPE row; its kernel values are still kept for the
+                // correction.
+                for (wk, &j) in wrow.iter_mut().zip(nbrs.of(i)) {
+                    let d = sub(&pstar[j as usize], &pi);
                     let r2 = dot3(&d, &d);
-                    let (w, r) = w2(r2, re_n, re_n2);
-                    if w > 0.0 {
-                        nd += w;
-                        wet |= s.kind[j] == Kind::Fluid;
-                        if r2 > tiny {
-                            let dv = sub(&vstar[j], &vi);
-                            div += dot3(&dv, &d) / r2 * w;
-                            let k = w / r;
-                            f[0] -= d[0] * k;
-                            f[1] -= d[1] * k;
-                            f[2] -= d[2] * k;
-                        }
+                    *wk = if r2 < re_n2 {
+                        w2(r2, re_n, re_n2).0
+                    } else {
+                        -1.0
+                    };
+                }
+                return (1, 0.0);
+            }
+            let mut wet = false;
+            let (mut nd, mut div) = (0.0, 0.0);
+            let mut f = [0.0; 3];
+            for (wk, &j) in wrow.iter_mut().zip(nbrs.of(i)) {
+                let j = j as usize;
+                let d = sub(&pstar[j], &pi);
+                let r2 = dot3(&d, &d);
+                *wk = -1.0;
+                if r2 >= re_n2 {
+                    continue;
+                }
+                let (w, r) = w2(r2, re_n, re_n2);
+                *wk = w;
+                if w > 0.0 {
+                    nd += w;
+                    wet |= s.kind[j] == Kind::Fluid;
+                    if r2 > tiny {
+                        let dv = sub(&vstar[j], &vi);
+                        div += dot3(&dv, &d) / r2 * w;
+                        let k = w / r;
+                        f[0] -= d[0] * k;
+                        f[1] -= d[1] * k;
+                        f[2] -= d[2] * k;
                     }
                 }
-                let fmag = dot3(&f, &f).sqrt() * df / n0;
-                // Fluid: number density or asymmetry (Zhang & Wan). Wall:
-                // number density only (the asymmetry of a wall particle
-                // says nothing about the water) and only with fluid in reach.
-                let is_surf = if is_wall {
-                    !wet || nd < p.beta * n0
-                } else {
-                    nd < p.beta * n0 || (use_f && nd < p.beta_upper * n0 && fmag > f_lim)
-                };
-                *surf = is_surf as u8;
-                *rhs = src_div * div - src_n * (nd - n0);
+            }
+            let fmag = dot3(&f, &f).sqrt() * df / n0;
+            // Fluid: number density or asymmetry (Zhang & Wan). Wall:
+            // number density only (the asymmetry of a wall particle
+            // says nothing about the water) and only with fluid in reach.
+            let is_surf = if is_wall {
+                !wet || nd < p.beta * n0
+            } else {
+                nd < p.beta * n0 || (use_f && nd < p.beta_upper * n0 && fmag > f_lim)
+            };
+            (is_surf as u8, src_div * div - src_n * (nd - n0))
+        };
+        sc.surface
+            .par_chunks_mut(CHUNK)
+            .zip(sc.rhs.par_chunks_mut(CHUNK))
+            .zip(sc.wpair.par_iter_mut())
+            .zip(nbrs.chunks.par_iter())
+            .enumerate()
+            .for_each(|(c, (((surf, rhs), wp), list))| {
+                wp.clear();
+                wp.resize(list.list.len(), -1.0);
+                for k in 0..surf.len() {
+                    let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                    (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+                }
             });
         st.time_explicit = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
@@ -804,6 +840,9 @@ impl Fluid {
             let row_of = &sc.row_of;
             let surface = &sc.surface;
             let rhs = &sc.rhs;
+            let wpair = &sc.wpair;
+            // The same radius (bitwise, the default): W from the surface stage.
+            let same_re = re_l.to_bits() == re_n.to_bits();
             // Row ranges of the chunks.
             let mut row0s = Vec::with_capacity(nchunks);
             for c in 0..nchunks {
@@ -821,6 +860,7 @@ impl Fluid {
                 .map(|(c, ch)| {
                     let i0 = c * CHUNK;
                     let i1 = (i0 + CHUNK).min(n);
+                    let nlist = &nbrs.chunks[c];
                     ch.row0 = row0s[c];
                     ch.start.clear();
                     ch.col.clear();
@@ -840,13 +880,19 @@ impl Fluid {
                         }
                         let pi = pstar[i];
                         let mut diag = 0.0;
-                        for &j in nbrs.of(i) {
+                        let (a, b) = (nlist.start[i - i0] as usize, nlist.start[i - i0 + 1]);
+                        let wrow = &wpair[c][a..b as usize];
+                        for (&wn, &j) in wrow.iter().zip(nbrs.of(i)) {
                             let ju = j as usize;
                             if s.kind[ju] == Kind::Dummy {
                                 continue;
                             }
-                            let d = sub(&pstar[ju], &pi);
-                            let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
+                            let w = if same_re {
+                                wn
+                            } else {
+                                let d = sub(&pstar[ju], &pi);
+                                w2(dot3(&d, &d), re_l, re_l2).0
+                            };
                             if w > 0.0 {
                                 // The diagonal sums the same rounded values
                                 // as the off-diagonal entries, so rows keep
@@ -945,6 +991,7 @@ impl Fluid {
         sc.pos_new.resize(n, [0.0; 3]);
         sc.vel_new.resize(n, [0.0; 3]);
         let pres = &sc.p_new;
+        let wpair = &sc.wpair;
         let kind = &state.kind;
         let gcoef = df / n0;
         let min_form = p.gradient == GradientForm::Min;
@@ -962,13 +1009,13 @@ impl Fluid {
                 }
                 let pi = pstar[i];
                 let nb = nbrs.of(i);
+                let wrow = nbrs.pair_slice(wpair, i);
                 let phat = if min_form {
                     let mut m = pres[i];
-                    for &j in nb {
-                        let j = j as usize;
-                        let d = sub(&pstar[j], &pi);
-                        if dot3(&d, &d) < re_n2 {
-                            m = m.min(pres[j]);
+                    for (&w, &j) in wrow.iter().zip(nb) {
+                        // W ≥ 0 within re_n (−1 stored beyond).
+                        if w > -0.5 {
+                            m = m.min(pres[j as usize]);
                         }
                     }
                     m
@@ -978,12 +1025,14 @@ impl Fluid {
                 let mut g = [0.0; 3];
                 // n0 × the moment matrix A = (1/n0) Σ w r̂⊗r̂ (A = I/d on a full support).
                 let mut m = [[0.0; 3]; 3];
-                for &j in nb {
+                for (&w, &j) in wrow.iter().zip(nb) {
                     let j = j as usize;
+                    if w <= 0.0 {
+                        continue;
+                    }
                     let d = sub(&pstar[j], &pi);
                     let r2 = dot3(&d, &d);
-                    let (w, _) = w2(r2, re_n, re_n2);
-                    if w > 0.0 && r2 > tiny {
+                    if r2 > tiny {
                         let k = (pres[j] - phat) / r2 * w;
                         g[0] += d[0] * k;
                         g[1] += d[1] * k;
@@ -1306,7 +1355,8 @@ fn aggregate_rows(
     };
     let inv = 1.0 / side;
     let c = |x: &[f64; 3], a: usize| -> usize {
-        (((x[a] - lo[a]) * inv).floor().max(0.0) as usize).min(dims[a] - 1)
+        // `as usize` truncates: the floor for the non-negative value.
+        (((x[a] - lo[a]) * inv).max(0.0) as usize).min(dims[a] - 1)
     };
     key.resize(pos.len(), u32::MAX);
     key.par_iter_mut().enumerate().for_each(|(i, k)| {
