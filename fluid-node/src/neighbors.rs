@@ -238,6 +238,21 @@ impl Neighbors {
                     } else {
                         (0, 0)
                     };
+                    // Room for every candidate, then a branch-free append
+                    // (about one candidate in four is a neighbour, so a
+                    // branch per candidate is mispredicted often).
+                    let mut total = 0;
+                    for z in z0..=z1 {
+                        for y in y0..=y1 {
+                            let row = d[0] * (y + d[1] * z);
+                            total += (grid.cell_start[row + x1 + 1] - grid.cell_start[row + x0])
+                                as usize;
+                        }
+                    }
+                    let len0 = ch.list.len();
+                    ch.list.resize(len0 + total, 0);
+                    let out = &mut ch.list[len0..];
+                    let mut k = 0;
                     for z in z0..=z1 {
                         for y in y0..=y1 {
                             let row = d[0] * (y + d[1] * z);
@@ -247,12 +262,12 @@ impl Neighbors {
                                 let dx = pj[0] - pi[0];
                                 let dy = pj[1] - pi[1];
                                 let dz = pj[2] - pi[2];
-                                if dx * dx + dy * dy + dz * dz < r2 && j as usize != i {
-                                    ch.list.push(j);
-                                }
+                                out[k] = j;
+                                k += (dx * dx + dy * dy + dz * dz < r2 && j as usize != i) as usize;
                             }
                         }
                     }
+                    ch.list.truncate(len0 + k);
                 }
                 ch.start.push(ch.list.len() as u32);
             }
