@@ -316,8 +316,11 @@ mod tests {
             .map(|_| [rnd() * 2.2 - 0.1, rnd() * 1.5, rnd() * 1.0 - 0.2])
             .collect();
         let h = 0.21;
-        // Seeds: a few particles in the left quarter.
-        let seed = |i: usize, p: &[f64; 3]| i % 7 == 0 && p[0] < 0.5;
+        // Seeds: a few particles in the left quarter, and a few isolated
+        // ones spread through the box (so that the dilation is needed on
+        // every side of a seed).
+        let seed =
+            |i: usize, p: &[f64; 3]| (i.is_multiple_of(7) && p[0] < 0.5) || i.is_multiple_of(601);
         for (dim, cell) in [(3, 0.5 * h), (3, h), (2, 0.4 * h)] {
             let pos: Vec<[f64; 3]> = pos
                 .iter()
@@ -326,6 +329,10 @@ mod tests {
             let mut g = CellGrid::new([0.0, 0.0, 0.0], [2.0, 1.5, 0.7], cell, dim);
             g.bin(&pos);
             let near = g.reach(&pos, h, |i| seed(i, &pos[i]));
+            // The contract with the search: an unmarked particle's full
+            // list holds no seed.
+            let mut nb = Neighbors::default();
+            nb.build(&g, &pos, h, dim, |_| true);
             let (mut marked, mut unmarked) = (0, 0);
             for i in 0..pos.len() {
                 let close = (0..pos.len()).any(|j| {
@@ -337,10 +344,16 @@ mod tests {
                 } else {
                     unmarked += 1;
                     assert!(!close, "particle {i} has a seed within h but is not marked");
+                    assert!(
+                        nb.of(i)
+                            .iter()
+                            .all(|&j| !seed(j as usize, &pos[j as usize])),
+                        "particle {i} is not marked but its list holds a seed"
+                    );
                 }
             }
             // It must also leave particles out, or it saves nothing.
-            assert!(unmarked > 1000 && marked > 0, "{marked} / {unmarked}");
+            assert!(unmarked > 500 && marked > 0, "{marked} / {unmarked}");
         }
     }
 

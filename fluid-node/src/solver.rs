@@ -758,8 +758,10 @@ impl Fluid {
                 let j = j as usize;
                 let d = sub(&pstar[j], &pi);
                 let r2 = dot3(&d, &d);
+                // A NaN distance counts as out of reach (−1), as in `w2`.
+                let in_reach = r2 < re_n2;
                 *wk = -1.0;
-                if r2 >= re_n2 {
+                if !in_reach {
                     continue;
                 }
                 let (w, r) = w2(r2, re_n, re_n2);
@@ -1013,7 +1015,8 @@ impl Fluid {
                 let phat = if min_form {
                     let mut m = pres[i];
                     for (&w, &j) in wrow.iter().zip(nb) {
-                        // W ≥ 0 within re_n (−1 stored beyond).
+                        // Within re_n: W > −0.5 (about 0, of either sign,
+                        // at r ≈ re); −1 is stored beyond.
                         if w > -0.5 {
                             m = m.min(pres[j as usize]);
                         }
