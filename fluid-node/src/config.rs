@@ -284,6 +284,15 @@ pub struct StabilizationSpec {
     /// splashes); falls back to eq. 2 where A_i is near singular.
     #[serde(default = "d_false")]
     pub gradient_correction: bool,
+    /// Leave boundary particles at P = 0 out of the pressure gradient
+    /// (default false): wall particles without a PPE row (no fluid within
+    /// reach, or n* < β n0) or whose negative pressure was clamped, and
+    /// their dummies. As the minimum P̂_i of eq. 2's stabilized form, that
+    /// P = 0 pushes a fluid particle next to them into the wall: the 2D dam
+    /// break at 4 × Δt threw particles through the floor. Opt-in until the
+    /// paper runs are redone with it (it moves the 3D impact peak).
+    #[serde(default = "d_false")]
+    pub gradient_skips_zero_pressure_walls: bool,
 }
 
 fn d_true() -> bool {
@@ -315,6 +324,7 @@ impl Default for StabilizationSpec {
             collision_restitution: d_coll_e(),
             gradient: d_grad(),
             gradient_correction: false,
+            gradient_skips_zero_pressure_walls: false,
         }
     }
 }

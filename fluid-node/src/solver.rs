@@ -94,6 +94,7 @@ pub struct Params {
     pub coll_e: f64,
     pub gradient: GradientForm,
     pub gradient_correction: bool,
+    pub gradient_skips_zero_pressure_walls: bool,
     pub reorder: u32,
     /// Tank inner box.
     pub lo: [f64; 3],
@@ -301,6 +302,7 @@ impl Fluid {
             coll_e: f.stabilization.collision_restitution,
             gradient: f.stabilization.gradient,
             gradient_correction: f.stabilization.gradient_correction,
+            gradient_skips_zero_pressure_walls: f.stabilization.gradient_skips_zero_pressure_walls,
             reorder: f.reorder_interval,
             lo,
             hi,
@@ -994,6 +996,10 @@ impl Fluid {
         sc.vel_new.resize(n, [0.0; 3]);
         let pres = &sc.p_new;
         let wpair = &sc.wpair;
+        // Boundary particles at P = 0 (dry: no PPE row, or a negative
+        // pressure clamped) are left out of the gradient.
+        let skip_zero = p.gradient_skips_zero_pressure_walls;
+        let skip = |j: usize| skip_zero && state.kind[j] != Kind::Fluid && pres[j] == 0.0;
         let kind = &state.kind;
         let gcoef = df / n0;
         let min_form = p.gradient == GradientForm::Min;
@@ -1017,7 +1023,7 @@ impl Fluid {
                     for (&w, &j) in wrow.iter().zip(nb) {
                         // Within re_n: W > −0.5 (about 0, of either sign,
                         // at r ≈ re); −1 is stored beyond.
-                        if w > -0.5 {
+                        if w > -0.5 && !skip(j as usize) {
                             m = m.min(pres[j as usize]);
                         }
                     }
@@ -1030,7 +1036,7 @@ impl Fluid {
                 let mut m = [[0.0; 3]; 3];
                 for (&w, &j) in wrow.iter().zip(nb) {
                     let j = j as usize;
-                    if w <= 0.0 {
+                    if w <= 0.0 || skip(j) {
                         continue;
                     }
                     let d = sub(&pstar[j], &pi);

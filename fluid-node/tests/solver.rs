@@ -199,6 +199,34 @@ fn dam_break_2d_large_steps_stay_finite() {
     dam_break(0.01, &["fluid.dt=1e-3", "fluid.courant=0.5"]);
 }
 
+/// The stress test over a whole run, with
+/// `gradient_skips_zero_pressure_walls`: the 2D dam break at 20 particles
+/// across the column, Courant 0.5 (Δt ≤ 1e-3 s), advanced in 0.01 s
+/// outputs as `fluid-node run` does, completes its 2.0 s without NaN and
+/// without a particle through a wall (either stops `advance_to` with an
+/// error). Without the option the same run stops at t = 0.27 s. This is one
+/// step sequence: the same run advanced in a single call still stops (at
+/// 0.67 s, see README), so it is not a proof of robustness. About 25 s.
+#[test]
+fn dam_break_2d_courant_half_completes_two_seconds_without_zero_pressure_walls() {
+    let mut f = fluid(
+        DAM_2D,
+        &[
+            "fluid.spacing=0.005",
+            "fluid.dt=1e-3",
+            "fluid.courant=0.5",
+            "fluid.stabilization.gradient_skips_zero_pressure_walls=true",
+        ],
+    );
+    for k in 1..=200 {
+        let t = k as f64 * 0.01;
+        if let Err(e) = f.advance_to(t, None, |_| {}) {
+            panic!("stopped before t = {t}: {e}");
+        }
+    }
+    assert!((f.state().t - 2.0).abs() < 1e-9, "t = {}", f.state().t);
+}
+
 /// A checkpoint is a copy: restarting from it reproduces the run bit for bit.
 #[test]
 fn restart_is_bit_identical() {
