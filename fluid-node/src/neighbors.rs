@@ -279,16 +279,20 @@ impl Neighbors {
 mod tests {
     use super::*;
 
-    #[test]
-    fn matches_brute_force() {
-        // A jittered 3D cloud, deterministic pseudo-random.
-        let mut s = 12345u64;
-        let mut rnd = || {
+    /// Deterministic uniform numbers in [0, 1) (a 64-bit LCG).
+    fn uniform(mut s: u64) -> impl FnMut() -> f64 {
+        move || {
             s = s
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        }
+    }
+
+    #[test]
+    fn matches_brute_force() {
+        // A jittered 3D cloud, deterministic pseudo-random.
+        let mut rnd = uniform(12345);
         let pos: Vec<[f64; 3]> = (0..3000)
             .map(|_| [rnd() * 2.0, rnd() * 1.5, rnd() * 1.0 - 0.2])
             .collect();
@@ -304,13 +308,7 @@ mod tests {
 
     #[test]
     fn reach_marks_every_particle_within_the_radius_of_a_seed() {
-        let mut s = 777u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(777);
         // Some particles outside the box (clamped into its border cells).
         let pos: Vec<[f64; 3]> = (0..4000)
             .map(|_| [rnd() * 2.2 - 0.1, rnd() * 1.5, rnd() * 1.0 - 0.2])
