@@ -864,7 +864,6 @@ impl Fluid {
                 .map(|(c, ch)| {
                     let i0 = c * CHUNK;
                     let i1 = (i0 + CHUNK).min(n);
-                    let nlist = &nbrs.chunks[c];
                     ch.row0 = row0s[c];
                     ch.start.clear();
                     ch.col.clear();
@@ -884,8 +883,7 @@ impl Fluid {
                         }
                         let pi = pstar[i];
                         let mut diag = 0.0;
-                        let (a, b) = (nlist.start[i - i0] as usize, nlist.start[i - i0 + 1]);
-                        let wrow = &wpair[c][a..b as usize];
+                        let wrow = nbrs.pair_slice(wpair, i);
                         for (&wn, &j) in wrow.iter().zip(nbrs.of(i)) {
                             let ju = j as usize;
                             if s.kind[ju] == Kind::Dummy {
@@ -1325,9 +1323,6 @@ impl Fluid {
     }
 }
 
-/// Keep this step's PPE solution (by particle id) as the warm start of the
-/// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
-/// ones before the last restored state are dropped by `set_state`.
 /// Deflation aggregates of the PPE rows (`row_of[i] != NONE`, in particle
 /// order): cubes of side `side` over the grid box, numbered along its
 /// longest axis first (so E = Zᵀ A Z is banded), empty cubes skipped. Writes
@@ -1394,6 +1389,9 @@ fn aggregate_rows(
     m as usize
 }
 
+/// Keep this step's PPE solution (by particle id) as the warm start of the
+/// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
+/// ones before the last restored state are dropped by `set_state`.
 fn keep_warm_start(sc: &mut Scratch, state: &FluidState) {
     let n = state.pos.len();
     let key = (state.step, state.t.to_bits());
