@@ -12,6 +12,12 @@
 //!   Jacobian from the differences `V = [Δr]`, `W = [Δx̃]` of this window and
 //!   of up to `reuse` past windows, `α = argmin |V α + r|`, `x ← x̃ + W α`,
 //!   with a QR filter dropping nearly dependent columns (preCICE's QR1 filter).
+//! - IQN-IMVJ (Lindner, Mehl, Uekermann & Bungartz 2015; Bogaers et al.
+//!   2014): the same secant columns of this window only, on top of an
+//!   explicit inverse Jacobian `J` carried over from the previous windows,
+//!   `J_k = J_prev + (W − J_prev V) V⁺`, `x ← x̃ − J_k r`. At the end of a
+//!   window `J_prev ← J_k`. The first iterate of a window uses `J_prev`
+//!   instead of a relaxation step.
 
 use serde::{Deserialize, Serialize};
 
@@ -27,6 +33,10 @@ pub enum Method {
     IqnIls {
         omega0: f64,
         reuse: usize,
+        filter: f64,
+    },
+    IqnImvj {
+        omega0: f64,
         filter: f64,
     },
 }
@@ -49,13 +59,30 @@ pub struct Accelerator {
     past: Vec<WindowColumns>,
     /// Columns dropped by the QR filter in the last update.
     pub filtered: usize,
+    /// IQN-IMVJ: the inverse Jacobian of the previous windows, n × n row
+    /// major (empty until a window has ended with columns).
+    #[serde(default)]
+    jac: Vec<f64>,
+    /// IQN-IMVJ: `J_prev v` of each column of `v_cur`.
+    #[serde(default)]
+    z_cur: Vec<Vec<f64>>,
+    /// IQN-IMVJ: the residual norm of this window's first iterate, when its
+    /// update used `J_prev` (checked at the second iterate).
+    #[serde(default)]
+    jac_trial: Option<f64>,
+    /// IQN-IMVJ: how often `J_prev` was dropped because the update it gave
+    /// made the residual grow.
+    #[serde(default)]
+    pub jacobian_resets: u64,
 }
 
 impl Accelerator {
     pub fn new(method: Method) -> Self {
         let omega = match method {
             Method::Constant { omega } => omega,
-            Method::Aitken { omega0 } | Method::IqnIls { omega0, .. } => omega0,
+            Method::Aitken { omega0 }
+            | Method::IqnIls { omega0, .. }
+            | Method::IqnImvj { omega0, .. } => omega0,
         };
         Self {
             method,
@@ -66,6 +93,10 @@ impl Accelerator {
             w_cur: Vec::new(),
             past: Vec::new(),
             filtered: 0,
+            jac: Vec::new(),
+            z_cur: Vec::new(),
+            jac_trial: None,
+            jacobian_resets: 0,
         }
     }
 
@@ -89,6 +120,9 @@ impl Accelerator {
         ) {
             self.past.clear();
         }
+        if !matches!(method, Method::IqnImvj { .. }) {
+            self.jac.clear();
+        }
         self.method = method;
         self
     }
@@ -103,6 +137,8 @@ impl Accelerator {
         self.xt_prev = None;
         self.v_cur.clear();
         self.w_cur.clear();
+        self.z_cur.clear();
+        self.jac_trial = None;
         if let Method::Aitken { omega0 } = self.method {
             self.omega = omega0;
         }
@@ -121,8 +157,76 @@ impl Accelerator {
                 }
             }
         }
+        if let Method::IqnImvj { filter, .. } = self.method {
+            self.update_jacobian(filter);
+        }
         self.v_cur.clear();
         self.w_cur.clear();
+        self.z_cur.clear();
+    }
+
+    /// IQN-IMVJ, end of window: `J ← J + (W − Z) V⁺` with `V⁺ = R⁻¹ Qᵀ`
+    /// from the filtered QR of this window's columns (newest first, as in
+    /// the iterations).
+    fn update_jacobian(&mut self, filter: f64) {
+        let Some(n) = self.v_cur.first().map(Vec::len) else {
+            return;
+        };
+        let v: Vec<&[f64]> = self.v_cur.iter().rev().map(Vec::as_slice).collect();
+        let Some((q, rmat, kept)) = qr_filtered(&v, filter) else {
+            return;
+        };
+        if self.jac.len() != n * n {
+            self.jac = vec![0.0; n * n];
+        }
+        let m = self.v_cur.len();
+        // D = W − Z for the kept columns (indices into the newest-first order).
+        let d: Vec<Vec<f64>> = kept
+            .iter()
+            .map(|&j| {
+                let (w, z) = (&self.w_cur[m - 1 - j], self.z_cur.get(m - 1 - j));
+                match z {
+                    Some(z) if z.len() == n => w.iter().zip(z).map(|(a, b)| a - b).collect(),
+                    _ => w.clone(),
+                }
+            })
+            .collect();
+        // E = D R⁻¹: E_j = (D_j − Σ_{i<j} E_i R_ij) / R_jj.
+        let mut e: Vec<Vec<f64>> = Vec::with_capacity(d.len());
+        for (j, dj) in d.iter().enumerate() {
+            let mut ej = dj.clone();
+            for (i, ei) in e.iter().enumerate() {
+                let c = rmat[j][i];
+                for (a, b) in ej.iter_mut().zip(ei) {
+                    *a -= c * b;
+                }
+            }
+            let rjj = rmat[j][j];
+            for a in ej.iter_mut() {
+                *a /= rjj;
+            }
+            e.push(ej);
+        }
+        // J += E Qᵀ.
+        for (row, jrow) in self.jac.chunks_mut(n).enumerate() {
+            for (ej, qj) in e.iter().zip(&q) {
+                let c = ej[row];
+                if c != 0.0 {
+                    for (a, b) in jrow.iter_mut().zip(qj) {
+                        *a += c * b;
+                    }
+                }
+            }
+        }
+    }
+
+    /// `J_prev y`, or None before the first Jacobian (or for another size).
+    fn jac_times(&self, y: &[f64]) -> Option<Vec<f64>> {
+        let n = y.len();
+        if n == 0 || self.jac.len() != n * n {
+            return None;
+        }
+        Some(self.jac.chunks(n).map(|row| dot(row, y)).collect())
     }
 
     /// Given the input `x` of this iteration and the output `xt = H(x)`,
@@ -175,6 +279,52 @@ impl Accelerator {
                     None => relax(x, &r, omega0),
                 }
             }
+            Method::IqnImvj { omega0, filter } => {
+                // The window's first update came from J_prev alone; if the
+                // residual grew, J_prev is wrong here (the flow changed since
+                // the windows it was built from): drop it, and this window
+                // goes on as IQN-ILS without reuse.
+                if let Some(r1) = self.jac_trial.take() {
+                    if dot(&r, &r).sqrt() > r1 {
+                        self.jac.clear();
+                        self.jacobian_resets += 1;
+                    }
+                }
+                if let (Some(rp), Some(xtp)) = (&self.r_prev, &self.xt_prev) {
+                    let dv: Vec<f64> = r.iter().zip(rp).map(|(a, b)| a - b).collect();
+                    let z = self.jac_times(&dv).unwrap_or_default();
+                    self.v_cur.push(dv);
+                    self.w_cur
+                        .push(xt.iter().zip(xtp).map(|(a, b)| a - b).collect());
+                    self.z_cur.push(z);
+                }
+                // x̃ − J_prev r, plus (W − Z) α from this window's columns.
+                let jr = self.jac_times(&r);
+                if jr.is_some() && self.v_cur.is_empty() {
+                    self.jac_trial = Some(dot(&r, &r).sqrt());
+                }
+                let mut out: Vec<f64> = match &jr {
+                    Some(jr) => xt.iter().zip(jr).map(|(a, b)| a - b).collect(),
+                    None => xt.to_vec(),
+                };
+                let v: Vec<&[f64]> = self.v_cur.iter().rev().map(Vec::as_slice).collect();
+                match least_squares(&v, &r, filter) {
+                    Some((alpha, kept, dropped)) => {
+                        self.filtered = dropped;
+                        let m = self.v_cur.len();
+                        for (a, &j) in alpha.iter().zip(&kept) {
+                            let k = m - 1 - j;
+                            let z = self.z_cur[k].as_slice();
+                            for (i, (o, wv)) in out.iter_mut().zip(&self.w_cur[k]).enumerate() {
+                                *o += a * (wv - z.get(i).copied().unwrap_or(0.0));
+                            }
+                        }
+                        out
+                    }
+                    None if jr.is_some() => out,
+                    None => relax(x, &r, omega0),
+                }
+            }
         };
         self.r_prev = Some(r);
         self.xt_prev = Some(xt.to_vec());
@@ -190,13 +340,14 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Solve `min |V α + r|` by modified Gram–Schmidt QR with a filter: a column
+/// Modified Gram–Schmidt QR of the columns `v` with a filter: a column
 /// whose orthogonal part is below `filter` × its norm is dropped. Returns
-/// the coefficients, the indices of the kept columns and how many were
-/// dropped; None when no column is left.
-fn least_squares(v: &[&[f64]], r: &[f64], filter: f64) -> Option<(Vec<f64>, Vec<usize>, usize)> {
+/// Q's columns, R's columns (column j has length j + 1) and the indices of
+/// the kept columns; None when no column is left.
+#[allow(clippy::type_complexity)]
+fn qr_filtered(v: &[&[f64]], filter: f64) -> Option<(Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<usize>)> {
     let mut q: Vec<Vec<f64>> = Vec::new();
-    let mut rmat: Vec<Vec<f64>> = Vec::new(); // column j of R (length = its index + 1)
+    let mut rmat: Vec<Vec<f64>> = Vec::new();
     let mut kept = Vec::new();
     for (j, col) in v.iter().enumerate() {
         let norm0 = dot(col, col).sqrt();
@@ -225,8 +376,17 @@ fn least_squares(v: &[&[f64]], r: &[f64], filter: f64) -> Option<(Vec<f64>, Vec<
         kept.push(j);
     }
     if kept.is_empty() {
-        return None;
+        None
+    } else {
+        Some((q, rmat, kept))
     }
+}
+
+/// Solve `min |V α + r|` by the filtered QR of [`qr_filtered`]. Returns the
+/// coefficients, the indices of the kept columns and how many were
+/// dropped; None when no column is left.
+fn least_squares(v: &[&[f64]], r: &[f64], filter: f64) -> Option<(Vec<f64>, Vec<usize>, usize)> {
+    let (q, rmat, kept) = qr_filtered(v, filter)?;
     let dropped = v.len() - kept.len();
     // R α = −Qᵀ r, back substitution.
     let k = kept.len();
@@ -393,6 +553,104 @@ mod tests {
         assert_eq!(x1, relaxed);
         let aitken = acc.with_method(Method::Aitken { omega0: 0.5 });
         assert!(aitken.past.is_empty());
+    }
+
+    #[test]
+    fn imvj_converges_in_the_first_window_like_iqn_ils() {
+        let (k, x) = solve(Method::IqnImvj {
+            omega0: 0.1,
+            filter: 1e-10,
+        });
+        for (a, b) in x.iter().zip(exact()) {
+            assert!((a - b).abs() < 1e-8);
+        }
+        assert!(k <= 6, "IQN-IMVJ took {k}");
+    }
+
+    /// The Jacobian, not the fixed point, is carried over: after one window
+    /// of `h` (three independent columns), a window of the same linear part
+    /// with another constant, H₂(x) = A x + b₂, is solved by the first
+    /// update from any start. x₂* = (I − A)⁻¹ b₂ is checked by putting it
+    /// back into H₂.
+    #[test]
+    fn imvj_carries_the_inverse_jacobian_to_the_next_window() {
+        let mut acc = Accelerator::new(Method::IqnImvj {
+            omega0: 0.1,
+            filter: 1e-10,
+        });
+        four_iterations(&mut acc);
+        let b2 = [-4.0, 0.5, 7.0];
+        let h2 = |x: &[f64]| -> Vec<f64> {
+            let hx = h(x);
+            let b = [1.0, 2.0, 3.0];
+            (0..3).map(|i| hx[i] - b[i] + b2[i]).collect()
+        };
+        acc.start_window();
+        let x0 = vec![5.0, -1.0, 2.0];
+        let x1 = acc.next(&x0, &h2(&x0));
+        let back = h2(&x1);
+        for (a, b) in x1.iter().zip(&back) {
+            assert!((a - b).abs() < 1e-9, "H2(x1) = {back:?}, x1 = {x1:?}");
+        }
+        // IQN-ILS without reuse starts the same window with a relaxation
+        // step, which does not get there.
+        let mut ils = Accelerator::new(Method::IqnIls {
+            omega0: 0.1,
+            reuse: 0,
+            filter: 1e-10,
+        });
+        four_iterations(&mut ils);
+        ils.start_window();
+        let y1 = ils.next(&x0, &h2(&x0));
+        let back = h2(&y1);
+        assert!(y1.iter().zip(&back).any(|(a, b)| (a - b).abs() > 1e-3));
+    }
+
+    /// A carried Jacobian that makes the first residual of a window grow is
+    /// dropped: after a window of `h`, a window of H₃(x) = 2x + b₃ (plain
+    /// iteration diverges, and `h`'s Jacobian points the wrong way: the
+    /// residual goes from 7.16 to 9.89, computed independently). The second
+    /// update is then IQN-ILS's from the same two iterates, and the window
+    /// converges to H₃'s fixed point x₃* = −b₃.
+    #[test]
+    fn imvj_drops_a_carried_jacobian_that_makes_the_residual_grow() {
+        let mut acc = Accelerator::new(Method::IqnImvj {
+            omega0: 0.1,
+            filter: 1e-10,
+        });
+        four_iterations(&mut acc);
+        let b3 = [1.0, -2.0, 0.5];
+        let h3 = |x: &[f64]| -> Vec<f64> { (0..3).map(|i| 2.0 * x[i] + b3[i]).collect() };
+        let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let res = |x: &[f64]| {
+            let hx = h3(x);
+            norm(&hx.iter().zip(x).map(|(a, b)| a - b).collect::<Vec<_>>())
+        };
+        acc.start_window();
+        let x0 = vec![5.0, -1.0, 2.0];
+        let x1 = acc.next(&x0, &h3(&x0));
+        assert!(res(&x1) > res(&x0));
+        assert_eq!(acc.jacobian_resets, 0);
+        let x2 = acc.next(&x1, &h3(&x1));
+        assert_eq!(acc.jacobian_resets, 1);
+        let mut ils = Accelerator::new(Method::IqnIls {
+            omega0: 0.1,
+            reuse: 0,
+            filter: 1e-10,
+        });
+        ils.start_window();
+        let _ = ils.next(&x0, &h3(&x0));
+        assert_eq!(ils.next(&x1, &h3(&x1)), x2);
+        let mut x = x2;
+        for _ in 0..10 {
+            if res(&x) < 1e-10 {
+                break;
+            }
+            x = acc.next(&x, &h3(&x));
+        }
+        for (a, b) in x.iter().zip(&b3) {
+            assert!((a + b).abs() < 1e-8, "{x:?}");
+        }
     }
 
     #[test]

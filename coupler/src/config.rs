@@ -20,6 +20,7 @@ pub enum AccelerationKind {
     Constant,
     Aitken,
     IqnIls,
+    IqnImvj,
 }
 
 /// What to do when the implicit iteration reaches `max_iterations`.
@@ -40,7 +41,7 @@ pub struct CouplingConfig {
     /// `explicit` or `implicit`. Default `implicit`.
     #[serde(default = "d_scheme")]
     pub scheme: SchemeKind,
-    /// `constant`, `aitken` or `iqn-ils`. Default `iqn-ils`.
+    /// `constant`, `aitken`, `iqn-ils` or `iqn-imvj`. Default `iqn-ils`.
     #[serde(default = "d_acc")]
     pub acceleration: AccelerationKind,
     /// Coupling window, s. Default: the fluid's time step.
@@ -255,6 +256,10 @@ impl CouplingConfig {
                 reuse: self.reuse,
                 filter: self.filter,
             },
+            AccelerationKind::IqnImvj => Method::IqnImvj {
+                omega0: self.relaxation,
+                filter: self.filter,
+            },
         }
     }
 
@@ -268,6 +273,7 @@ impl CouplingConfig {
                     AccelerationKind::Constant => "constant",
                     AccelerationKind::Aitken => "aitken",
                     AccelerationKind::IqnIls => "iqn-ils",
+                    AccelerationKind::IqnImvj => "iqn-imvj",
                 }
             ),
         }

@@ -5,6 +5,7 @@
 //! `summary.json` is rewritten atomically at the end (status `ok`) or on
 //! error (status `error` with the message), so a failed run keeps all it had.
 
+use crate::acceleration::Method;
 use crate::scheme::{CouplerState, Coupling, CouplingError, WindowReport};
 use proto::{Participant, Role};
 use scene::output::{write_summary, ProbeWriter};
@@ -405,6 +406,9 @@ pub fn run_with_reattach(
         "probes": out.probes.stats_json(),
         "energy": out.energy.json(),
     });
+    if matches!(c.config().method(), Method::IqnImvj { .. }) {
+        summary["jacobian_resets"] = serde_json::json!(c.jacobian_resets());
+    }
     if let Some((v, t, p)) = out.max_vm {
         summary["max_von_mises"] = serde_json::json!({ "value": v, "t": t, "position": p });
     }

@@ -428,6 +428,11 @@ impl Coupling {
         self.window
     }
 
+    /// IQN-IMVJ: how often the carried inverse Jacobian was dropped.
+    pub fn jacobian_resets(&self) -> u64 {
+        self.accel.jacobian_resets
+    }
+
     pub fn config(&self) -> &CouplingConfig {
         &self.cfg
     }

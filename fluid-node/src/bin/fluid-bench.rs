@@ -1,9 +1,14 @@
-//! `fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]...`
+//! `fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--repeat K] [--set k=v]...`
 //!
 //! Runs the scene to T0 (or loads the state cached at T0), then times every
 //! step from T0 to T1 and prints the median and mean µs per particle per
 //! step (all particles counted), the PPE share (assembly + solve) and the
 //! PPE iterations, plus the largest probe values seen in the window.
+//!
+//! `--repeat K` times what an implicit coupling iteration costs: every step
+//! is taken once more K times from the same state (checkpointed as the
+//! participant does), the wall patch moved by a further 1e-5 m along its
+//! normal each time, and those repeats are reported apart.
 
 use anyhow::{bail, Context, Result};
 use fluid_node::participant::build;
@@ -17,19 +22,22 @@ fn main() -> Result<()> {
     let mut scene = None;
     let (mut t0, mut t1) = (0.5, 0.7);
     let mut cache: Option<PathBuf> = None;
+    let mut repeat = 0usize;
     let mut sets = Vec::new();
     while let Some(a) = args.next() {
         match a.as_str() {
             "--from" => t0 = args.next().context("--from T")?.parse()?,
             "--to" => t1 = args.next().context("--to T")?.parse()?,
             "--cache" => cache = Some(args.next().context("--cache FILE")?.into()),
+            "--repeat" => repeat = args.next().context("--repeat K")?.parse()?,
             "--set" => sets.push(args.next().context("--set k=v")?),
             s if !s.starts_with("--") && scene.is_none() => scene = Some(PathBuf::from(s)),
             other => bail!("unknown argument `{other}`"),
         }
     }
-    let scene = scene
-        .context("usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--set k=v]")?;
+    let scene = scene.context(
+        "usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--repeat K] [--set k=v]",
+    )?;
     let doc = SceneDoc::load(&scene, &sets)?;
     let (_, mut fluid) = build(&doc)?;
     let n = fluid.len();
@@ -67,13 +75,41 @@ fn main() -> Result<()> {
     let mut maxv = vec![(f64::NEG_INFINITY, 0.0); cols.len()];
     let mut stats: Vec<StepStats> = Vec::new();
     let mut wall: Vec<f64> = Vec::new();
+    let (mut rstats, mut rwall) = (Vec::<StepStats>::new(), Vec::<f64>::new());
+    let ni = fluid.params.n_interface;
+    if repeat > 0 && ni == 0 {
+        bail!("--repeat needs a scene with a flexible wall (tank.flexible_wall)");
+    }
+    let normal = fluid.params.normal;
+    let patch = |k: usize| -> Vec<[f64; 3]> {
+        let a = 1e-5 * k as f64;
+        vec![[a * normal[0], a * normal[1], a * normal[2]]; ni]
+    };
+    let still = vec![[0.0; 3]; ni];
     let w = Instant::now();
     while fluid.state().t < t1 - 1e-12 {
         let dt = fluid.dt_allowed().min(t1 - fluid.state().t);
+        let ck = (repeat > 0).then(|| {
+            fluid.expect_repeat();
+            fluid.state().clone()
+        });
+        let d0 = patch(0);
+        let fields = (ni > 0).then_some((d0.as_slice(), still.as_slice()));
         let ts = Instant::now();
-        let st = fluid.step(dt, None)?;
+        let st = fluid.step(dt, fields)?;
         wall.push(ts.elapsed().as_secs_f64());
         stats.push(st);
+        if let Some(ck) = ck {
+            for k in 1..=repeat {
+                fluid.set_state(ck.clone())?;
+                fluid.expect_repeat();
+                let d = patch(k);
+                let ts = Instant::now();
+                let st = fluid.step(dt, Some((&d, &still)))?;
+                rwall.push(ts.elapsed().as_secs_f64());
+                rstats.push(st);
+            }
+        }
         let v = fluid.probe_values();
         for (m, x) in maxv.iter_mut().zip(&v) {
             if *x > m.0 {
@@ -81,7 +117,13 @@ fn main() -> Result<()> {
             }
         }
     }
-    let total = w.elapsed().as_secs_f64();
+    // With --repeat, the repeats are timed apart: the window's figures are
+    // the first passes' only.
+    let total = if rstats.is_empty() {
+        w.elapsed().as_secs_f64()
+    } else {
+        wall.iter().sum()
+    };
     let k = stats.len().max(1) as f64;
     let mut per: Vec<f64> = wall.iter().map(|s| s / n as f64 * 1e6).collect();
     per.sort_by(f64::total_cmp);
@@ -121,8 +163,47 @@ fn main() -> Result<()> {
         stats.iter().map(|s| s.ppe_rows as f64).sum::<f64>() / k,
         stats.iter().filter(|s| !s.ppe_converged).count()
     );
+    if !rstats.is_empty() {
+        report("repeats", &rstats, &rwall, n);
+    }
     for (c, (v, t)) in cols.iter().zip(&maxv) {
         println!("max {c} = {v:.4} at t = {t:.4} s");
     }
     Ok(())
+}
+
+/// One line per figure for the repeated steps of `--repeat`.
+fn report(what: &str, stats: &[StepStats], wall: &[f64], n: usize) {
+    let k = stats.len().max(1) as f64;
+    let mut per: Vec<f64> = wall.iter().map(|s| s / n as f64 * 1e6).collect();
+    per.sort_by(f64::total_cmp);
+    let median = per.get(per.len() / 2).copied().unwrap_or(f64::NAN);
+    let sum = |f: fn(&StepStats) -> f64| stats.iter().map(f).sum::<f64>();
+    let parts = [
+        sum(|s| s.time_search),
+        sum(|s| s.time_explicit),
+        sum(|s| s.time_assemble),
+        sum(|s| s.time_solve),
+        sum(|s| s.time_correct),
+    ];
+    let tt: f64 = parts.iter().sum();
+    println!(
+        "{what}: {} steps, µs per particle per step: median {median:.3}, mean {:.3}",
+        stats.len(),
+        wall.iter().sum::<f64>() / k / n as f64 * 1e6
+    );
+    println!(
+        "{what} share: search {:.1} %, explicit+surface {:.1} %, PPE assembly {:.1} %, PPE solve {:.1} %, correction {:.1} %",
+        100.0 * parts[0] / tt,
+        100.0 * parts[1] / tt,
+        100.0 * parts[2] / tt,
+        100.0 * parts[3] / tt,
+        100.0 * parts[4] / tt
+    );
+    println!(
+        "{what} PPE iterations: mean {:.1}, warm-started {}, search reused {}",
+        stats.iter().map(|s| s.ppe_iterations as f64).sum::<f64>() / k,
+        stats.iter().filter(|s| s.warm_started).count(),
+        stats.iter().filter(|s| s.search_reused).count()
+    );
 }
