@@ -95,6 +95,12 @@ pub struct Params {
     pub gradient: GradientForm,
     pub gradient_correction: bool,
     pub gradient_skips_zero_pressure_walls: bool,
+    /// A step repeated from the bitwise-same state (an implicit coupling
+    /// iterate) recomputes V*, r* and the surface stage only for the wall
+    /// patch's particles and the particles that list one; the others keep
+    /// the previous pass's values, which are the same bit for bit. On by
+    /// default; off only to check that claim.
+    pub incremental_repeats: bool,
     pub reorder: u32,
     /// Tank inner box.
     pub lo: [f64; 3],
@@ -140,6 +146,9 @@ pub struct StepStats {
     pub search_reused: bool,
     /// The PPE was warm-started from the same step's previous solution.
     pub warm_started: bool,
+    /// V*, r* and the surface stage were recomputed only next to the wall
+    /// patch (`Params::incremental_repeats`).
+    pub incremental: bool,
 }
 
 impl StepStats {
@@ -195,6 +204,17 @@ struct Scratch {
     search_pos: Vec<[f64; 3]>,
     search_id: Vec<u32>,
     search_valid: bool,
+    /// `vstar`, `pstar`, `surface`, `rhs` and `wpair` hold a pass of the
+    /// first step from the state in `search_pos` (with the velocities
+    /// `stage_vel` and the step `stage_dt`): a repeat recomputes only the
+    /// particles in `stage_patch` (V*, r*) and `stage_dirty` (surface
+    /// stage), `stage_range[c]` being chunk c's part of `stage_dirty`.
+    stage_keep: bool,
+    stage_dt: u64,
+    stage_vel: Vec<[f64; 3]>,
+    stage_patch: Vec<u32>,
+    stage_dirty: Vec<u32>,
+    stage_range: Vec<(u32, u32)>,
     /// The first step's lists while later sub-steps use `nbrs`, and whether
     /// `nbrs` holds the first step's lists right now.
     first_nbrs: Neighbors,
@@ -303,6 +323,7 @@ impl Fluid {
             gradient: f.stabilization.gradient,
             gradient_correction: f.stabilization.gradient_correction,
             gradient_skips_zero_pressure_walls: f.stabilization.gradient_skips_zero_pressure_walls,
+            incremental_repeats: true,
             reorder: f.reorder_interval,
             lo,
             hi,
@@ -600,7 +621,10 @@ impl Fluid {
         let h = p.rn.re.max(p.rl.re);
         let dim = p.dim;
         let df = dim as f64;
-        {
+        // This is the first step from a checkpointed state (`first`), and
+        // that state's positions and ids are bitwise the previous pass's
+        // (`same`).
+        let (first, same) = {
             let sc = &mut self.scratch;
             if sc.grid.lo != glo || sc.grid.dims == [0; 3] || sc.grid.inv_h != 2.0 / h {
                 sc.grid = CellGrid::new(glo, ghi, 0.5 * h, dim);
@@ -655,13 +679,29 @@ impl Fluid {
                 }
             }
             st.search_reused = same;
-        }
+            (first, same)
+        };
         st.time_search = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
 
         let s = &self.state;
         let sc = &mut self.scratch;
         let n = s.pos.len();
+        // A repeat of the step just passed, from the same state (positions,
+        // ids and velocities bitwise) with the same dt: only the wall patch
+        // moved, in r*.
+        let incremental = p.incremental_repeats
+            && same
+            && sc.stage_keep
+            && sc.stage_dt == dt.to_bits()
+            && sc.vstar.len() == n
+            && sc.stage_vel.len() == n
+            && sc.stage_vel.par_iter().zip(s.vel.par_iter()).all(|(a, b)| {
+                a[0].to_bits() == b[0].to_bits()
+                    && a[1].to_bits() == b[1].to_bits()
+                    && a[2].to_bits() == b[2].to_bits()
+            });
+        st.incremental = incremental;
         sc.vstar.resize(n, [0.0; 3]);
         sc.pstar.resize(n, [0.0; 3]);
         // 2. Explicit part: V*, r*.
@@ -669,53 +709,65 @@ impl Fluid {
         let c_lap = 2.0 * df / (p.rl.n0 * p.rl.lambda);
         let nbrs = &sc.nbrs;
         let visc = p.nu > 0.0;
-        sc.vstar
-            .par_iter_mut()
-            .zip(sc.pstar.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (vs, ps))| match s.kind[i] {
-                Kind::Fluid if spilled(&s.pos[i], &p) && s.pos[i][p.dim - 1] < p.lo[p.dim - 1] => {
-                    // Spilled water below the tank bottom: parked.
-                    *vs = [0.0; 3];
-                    *ps = s.pos[i];
-                }
-                Kind::Fluid => {
-                    let vi = s.vel[i];
-                    let mut acc = p.g;
-                    if visc {
-                        let pi = s.pos[i];
-                        let mut lap = [0.0; 3];
-                        for &j in nbrs.of(i) {
-                            let j = j as usize;
-                            let d = sub(&s.pos[j], &pi);
-                            let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
-                            let vj = s.vel[j];
+        // The wall patch's wall and dummy particles follow the given field.
+        let patch_star = |i: usize| -> ([f64; 3], [f64; 3]) {
+            let k = s.patch[i];
+            if k != NONE {
+                let d = s.patch_disp[k as usize];
+                let r = s.rest[i];
+                (
+                    [r[0] + d[0], r[1] + d[1], r[2] + d[2]],
+                    s.patch_vel[k as usize],
+                )
+            } else {
+                (s.pos[i], s.vel[i])
+            }
+        };
+        if incremental {
+            for &i in &sc.stage_patch {
+                let i = i as usize;
+                (sc.pstar[i], sc.vstar[i]) = patch_star(i);
+            }
+        } else {
+            sc.vstar
+                .par_iter_mut()
+                .zip(sc.pstar.par_iter_mut())
+                .enumerate()
+                .for_each(|(i, (vs, ps))| match s.kind[i] {
+                    Kind::Fluid
+                        if spilled(&s.pos[i], &p) && s.pos[i][p.dim - 1] < p.lo[p.dim - 1] =>
+                    {
+                        // Spilled water below the tank bottom: parked.
+                        *vs = [0.0; 3];
+                        *ps = s.pos[i];
+                    }
+                    Kind::Fluid => {
+                        let vi = s.vel[i];
+                        let mut acc = p.g;
+                        if visc {
+                            let pi = s.pos[i];
+                            let mut lap = [0.0; 3];
+                            for &j in nbrs.of(i) {
+                                let j = j as usize;
+                                let d = sub(&s.pos[j], &pi);
+                                let (w, _) = w2(dot3(&d, &d), re_l, re_l2);
+                                let vj = s.vel[j];
+                                for a in 0..3 {
+                                    lap[a] += (vj[a] - vi[a]) * w;
+                                }
+                            }
                             for a in 0..3 {
-                                lap[a] += (vj[a] - vi[a]) * w;
+                                acc[a] += p.nu * c_lap * lap[a];
                             }
                         }
                         for a in 0..3 {
-                            acc[a] += p.nu * c_lap * lap[a];
+                            vs[a] = vi[a] + dt * acc[a];
+                            ps[a] = s.pos[i][a] + dt * vs[a];
                         }
                     }
-                    for a in 0..3 {
-                        vs[a] = vi[a] + dt * acc[a];
-                        ps[a] = s.pos[i][a] + dt * vs[a];
-                    }
-                }
-                _ => {
-                    let k = s.patch[i];
-                    if k != NONE {
-                        let d = s.patch_disp[k as usize];
-                        let r = s.rest[i];
-                        *ps = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
-                        *vs = s.patch_vel[k as usize];
-                    } else {
-                        *ps = s.pos[i];
-                        *vs = s.vel[i];
-                    }
-                }
-            });
+                    _ => (*ps, *vs) = patch_star(i),
+                });
+        }
 
         // 3. Number density, divergence, asymmetry → surface flags and source.
         let (re_n, re_n2) = (p.rn.re, p.rn.re * p.rn.re);
@@ -792,20 +844,65 @@ impl Fluid {
             };
             (is_surf as u8, src_div * div - src_n * (nd - n0))
         };
-        sc.surface
-            .par_chunks_mut(CHUNK)
-            .zip(sc.rhs.par_chunks_mut(CHUNK))
-            .zip(sc.wpair.par_iter_mut())
-            .zip(nbrs.chunks.par_iter())
-            .enumerate()
-            .for_each(|(c, (((surf, rhs), wp), list))| {
-                wp.clear();
-                wp.resize(list.list.len(), -1.0);
-                for k in 0..surf.len() {
-                    let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                    (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+        if incremental {
+            let (dirty, range) = (&sc.stage_dirty, &sc.stage_range);
+            sc.surface
+                .par_chunks_mut(CHUNK)
+                .zip(sc.rhs.par_chunks_mut(CHUNK))
+                .zip(sc.wpair.par_iter_mut())
+                .zip(nbrs.chunks.par_iter())
+                .enumerate()
+                .for_each(|(c, (((surf, rhs), wp), list))| {
+                    let (lo, hi) = range[c];
+                    for &i in &dirty[lo as usize..hi as usize] {
+                        let k = i as usize - c * CHUNK;
+                        let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                        (surf[k], rhs[k]) = stage(i as usize, &mut wp[a..b]);
+                    }
+                });
+        } else {
+            sc.surface
+                .par_chunks_mut(CHUNK)
+                .zip(sc.rhs.par_chunks_mut(CHUNK))
+                .zip(sc.wpair.par_iter_mut())
+                .zip(nbrs.chunks.par_iter())
+                .enumerate()
+                .for_each(|(c, (((surf, rhs), wp), list))| {
+                    wp.clear();
+                    wp.resize(list.list.len(), -1.0);
+                    for k in 0..surf.len() {
+                        let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                        (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+                    }
+                });
+        }
+        // What a repeat of this pass needs: the patch's particles and the
+        // particles whose lists hold one (their stage reads the patch's r*
+        // and V*). Dummies have no PPE row and no stage.
+        if p.incremental_repeats && first && !incremental {
+            let patch_of = |j: u32| s.patch[j as usize] != NONE;
+            sc.stage_patch.clear();
+            sc.stage_patch
+                .extend((0..n as u32).filter(|&i| patch_of(i)));
+            sc.stage_dirty.clear();
+            sc.stage_dirty.extend((0..n as u32).filter(|&i| {
+                s.kind[i as usize] != Kind::Dummy
+                    && (patch_of(i) || nbrs.of(i as usize).iter().any(|&j| patch_of(j)))
+            }));
+            let nchunks = n.div_ceil(CHUNK);
+            sc.stage_range.clear();
+            let mut at = 0usize;
+            for c in 0..nchunks {
+                let lo = at;
+                while at < sc.stage_dirty.len() && (sc.stage_dirty[at] as usize) < (c + 1) * CHUNK {
+                    at += 1;
                 }
-            });
+                sc.stage_range.push((lo as u32, at as u32));
+            }
+            sc.stage_vel.clone_from(&s.vel);
+            sc.stage_dt = dt.to_bits();
+        }
+        sc.stage_keep = p.incremental_repeats && first;
         st.time_explicit = t1.elapsed().as_secs_f64();
         let t2 = Instant::now();
 

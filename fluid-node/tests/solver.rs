@@ -759,3 +759,54 @@ fn load_state_drops_the_warm_starts() {
     let r2 = q.advance(&push_wall(n, -0.00211)).unwrap();
     assert_eq!(r1, r2);
 }
+
+/// A step repeated from the same state with the wall patch elsewhere (the
+/// coupling's iterates) recomputes V*, r* and the surface stage only next
+/// to the patch (`Params::incremental_repeats`). The new state after every
+/// pass is bit for bit the one of a full recomputation, here over five
+/// iterates of one step with the wall moving in and out.
+#[test]
+fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
+    let run = |incremental: bool| {
+        let mut f = fluid(FLEX, &[]);
+        f.params.incremental_repeats = incremental;
+        f.advance_to(0.02, None, |_| {}).unwrap();
+        let ni = f.params.n_interface;
+        let ck = f.state().clone();
+        let mut out = Vec::new();
+        for (k, d) in [0.0, -1e-4, -2.5e-4, -2.4e-4, -2.4e-4 - 1e-7]
+            .into_iter()
+            .enumerate()
+        {
+            if k > 0 {
+                f.set_state(ck.clone()).unwrap();
+            }
+            f.expect_repeat();
+            let disp = vec![[d, 0.0, 0.0]; ni];
+            let vel = vec![[d / 5e-4, 0.0, 0.0]; ni];
+            let st = f.step(5e-4, Some((&disp, &vel))).unwrap();
+            let s = f.state();
+            let bits = |v: &[[f64; 3]]| -> Vec<u64> {
+                v.iter().flat_map(|x| x.map(f64::to_bits)).collect()
+            };
+            out.push((
+                st.incremental,
+                bits(&s.pos),
+                bits(&s.vel),
+                s.pressure.iter().map(|p| p.to_bits()).collect::<Vec<_>>(),
+            ));
+        }
+        out
+    };
+    let (a, b) = (run(true), run(false));
+    let used: Vec<bool> = a.iter().map(|x| x.0).collect();
+    assert_eq!(used, [false, true, true, true, true]);
+    assert!(b.iter().all(|x| !x.0));
+    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!(x.1 == y.1, "pass {k}: positions differ");
+        assert!(x.2 == y.2, "pass {k}: velocities differ");
+        assert!(x.3 == y.3, "pass {k}: pressures differ");
+    }
+    // The wall did move the answer (the passes are not all the same).
+    assert!(a[0].3 != a[2].3);
+}
