@@ -76,6 +76,7 @@ fn main() -> Result<()> {
     let mut stats: Vec<StepStats> = Vec::new();
     let mut wall: Vec<f64> = Vec::new();
     let (mut rstats, mut rwall) = (Vec::<StepStats>::new(), Vec::<f64>::new());
+    let mut restore = 0.0;
     let ni = fluid.params.n_interface;
     if repeat > 0 && ni == 0 {
         bail!("--repeat needs a scene with a flexible wall (tank.flexible_wall)");
@@ -101,8 +102,10 @@ fn main() -> Result<()> {
         stats.push(st);
         if let Some(ck) = ck {
             for k in 1..=repeat {
+                let tr = Instant::now();
                 fluid.set_state(ck.clone())?;
                 fluid.expect_repeat();
+                restore += tr.elapsed().as_secs_f64();
                 let d = patch(k);
                 let ts = Instant::now();
                 let st = fluid.step(dt, Some((&d, &still)))?;
@@ -165,6 +168,10 @@ fn main() -> Result<()> {
     );
     if !rstats.is_empty() {
         report("repeats", &rstats, &rwall, n);
+        println!(
+            "repeats: restoring the checkpoint (clone + set_state) {:.2} ms each",
+            restore / rstats.len() as f64 * 1e3
+        );
     }
     for (c, (v, t)) in cols.iter().zip(&maxv) {
         println!("max {c} = {v:.4} at t = {t:.4} s");
