@@ -844,38 +844,34 @@ impl Fluid {
             };
             (is_surf as u8, src_div * div - src_n * (nd - n0))
         };
-        if incremental {
-            let (dirty, range) = (&sc.stage_dirty, &sc.stage_range);
-            sc.surface
-                .par_chunks_mut(CHUNK)
-                .zip(sc.rhs.par_chunks_mut(CHUNK))
-                .zip(sc.wpair.par_iter_mut())
-                .zip(nbrs.chunks.par_iter())
-                .enumerate()
-                .for_each(|(c, (((surf, rhs), wp), list))| {
-                    let (lo, hi) = range[c];
-                    for &i in &dirty[lo as usize..hi as usize] {
-                        let k = i as usize - c * CHUNK;
-                        let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                        (surf[k], rhs[k]) = stage(i as usize, &mut wp[a..b]);
-                    }
-                });
-        } else {
-            sc.surface
-                .par_chunks_mut(CHUNK)
-                .zip(sc.rhs.par_chunks_mut(CHUNK))
-                .zip(sc.wpair.par_iter_mut())
-                .zip(nbrs.chunks.par_iter())
-                .enumerate()
-                .for_each(|(c, (((surf, rhs), wp), list))| {
+        let (dirty, range) = (&sc.stage_dirty, &sc.stage_range);
+        sc.surface
+            .par_chunks_mut(CHUNK)
+            .zip(sc.rhs.par_chunks_mut(CHUNK))
+            .zip(sc.wpair.par_iter_mut())
+            .zip(nbrs.chunks.par_iter())
+            .enumerate()
+            .for_each(|(c, (((surf, rhs), wp), list))| {
+                // A repeat recomputes only the chunk's particles next to the
+                // patch; a full pass all of them, from fresh kernel values.
+                let len = surf.len();
+                if !incremental {
                     wp.clear();
                     wp.resize(list.list.len(), -1.0);
-                    for k in 0..surf.len() {
-                        let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                        (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+                }
+                let mut one = |k: usize| {
+                    let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
+                    (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+                };
+                if incremental {
+                    let (lo, hi) = range[c];
+                    for &i in &dirty[lo as usize..hi as usize] {
+                        one(i as usize - c * CHUNK);
                     }
-                });
-        }
+                } else {
+                    (0..len).for_each(&mut one);
+                }
+            });
         // What a repeat of this pass needs: the patch's particles and the
         // particles whose lists hold one (their stage reads the patch's r*
         // and V*). Dummies have no PPE row and no stage.
