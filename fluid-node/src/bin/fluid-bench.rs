@@ -94,8 +94,8 @@ fn main() -> Result<()> {
             fluid.expect_repeat();
             fluid.state().clone()
         });
-        let d0 = patch(0);
-        let fields = (ni > 0).then_some((d0.as_slice(), still.as_slice()));
+        // The first pass has the wall at rest (patch(0) is zero).
+        let fields = (ni > 0).then_some((still.as_slice(), still.as_slice()));
         let ts = Instant::now();
         let st = fluid.step(dt, fields)?;
         wall.push(ts.elapsed().as_secs_f64());
@@ -128,18 +128,7 @@ fn main() -> Result<()> {
         wall.iter().sum()
     };
     let k = stats.len().max(1) as f64;
-    let mut per: Vec<f64> = wall.iter().map(|s| s / n as f64 * 1e6).collect();
-    per.sort_by(f64::total_cmp);
-    let median = per.get(per.len() / 2).copied().unwrap_or(f64::NAN);
-    let sum = |f: fn(&StepStats) -> f64| stats.iter().map(f).sum::<f64>();
-    let (ts, te, ta, tv, tc) = (
-        sum(|s| s.time_search),
-        sum(|s| s.time_explicit),
-        sum(|s| s.time_assemble),
-        sum(|s| s.time_solve),
-        sum(|s| s.time_correct),
-    );
-    let tt = ts + te + ta + tv + tc;
+    let median = median_us(&wall, n);
     let its: Vec<f64> = stats.iter().map(|s| s.ppe_iterations as f64).collect();
     println!(
         "window {t0}..{t1}: {} steps, {:.2} s wall ({:.1} s per simulated second)",
@@ -151,14 +140,7 @@ fn main() -> Result<()> {
         "µs per particle per step: median {median:.3}, mean {:.3}",
         total / k / n as f64 * 1e6
     );
-    println!(
-        "share: search {:.1} %, explicit+surface {:.1} %, PPE assembly {:.1} %, PPE solve {:.1} %, correction {:.1} %",
-        100.0 * ts / tt,
-        100.0 * te / tt,
-        100.0 * ta / tt,
-        100.0 * tv / tt,
-        100.0 * tc / tt
-    );
+    println!("share: {}", shares(&stats));
     println!(
         "PPE iterations: mean {:.1}, max {}, rows (mean) {:.0}, unconverged steps {}",
         its.iter().sum::<f64>() / k,
@@ -179,12 +161,15 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// One line per figure for the repeated steps of `--repeat`.
-fn report(what: &str, stats: &[StepStats], wall: &[f64], n: usize) {
-    let k = stats.len().max(1) as f64;
+/// Median wall time per step over `n` particles, µs.
+fn median_us(wall: &[f64], n: usize) -> f64 {
     let mut per: Vec<f64> = wall.iter().map(|s| s / n as f64 * 1e6).collect();
     per.sort_by(f64::total_cmp);
-    let median = per.get(per.len() / 2).copied().unwrap_or(f64::NAN);
+    per.get(per.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// The stages' shares of the steps' time.
+fn shares(stats: &[StepStats]) -> String {
     let sum = |f: fn(&StepStats) -> f64| stats.iter().map(f).sum::<f64>();
     let parts = [
         sum(|s| s.time_search),
@@ -194,19 +179,26 @@ fn report(what: &str, stats: &[StepStats], wall: &[f64], n: usize) {
         sum(|s| s.time_correct),
     ];
     let tt: f64 = parts.iter().sum();
-    println!(
-        "{what}: {} steps, µs per particle per step: median {median:.3}, mean {:.3}",
-        stats.len(),
-        wall.iter().sum::<f64>() / k / n as f64 * 1e6
-    );
-    println!(
-        "{what} share: search {:.1} %, explicit+surface {:.1} %, PPE assembly {:.1} %, PPE solve {:.1} %, correction {:.1} %",
+    format!(
+        "search {:.1} %, explicit+surface {:.1} %, PPE assembly {:.1} %, PPE solve {:.1} %, correction {:.1} %",
         100.0 * parts[0] / tt,
         100.0 * parts[1] / tt,
         100.0 * parts[2] / tt,
         100.0 * parts[3] / tt,
         100.0 * parts[4] / tt
+    )
+}
+
+/// The figures of the repeated steps of `--repeat`.
+fn report(what: &str, stats: &[StepStats], wall: &[f64], n: usize) {
+    let k = stats.len().max(1) as f64;
+    println!(
+        "{what}: {} steps, µs per particle per step: median {:.3}, mean {:.3}",
+        stats.len(),
+        median_us(wall, n),
+        wall.iter().sum::<f64>() / k / n as f64 * 1e6
     );
+    println!("{what} share: {}", shares(stats));
     println!(
         "{what} PPE iterations: mean {:.1}, warm-started {}, search reused {}",
         stats.iter().map(|s| s.ppe_iterations as f64).sum::<f64>() / k,
