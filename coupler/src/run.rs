@@ -405,6 +405,7 @@ pub fn run_with_reattach(
         "reattached": recoveries,
         "probes": out.probes.stats_json(),
         "energy": out.energy.json(),
+        "time_s": c.time_json(),
     });
     if matches!(c.config().method(), Method::IqnImvj { .. }) {
         summary["jacobian_resets"] = serde_json::json!(c.jacobian_resets());

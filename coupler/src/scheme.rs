@@ -114,6 +114,11 @@ struct Side {
     probes: Vec<f64>,
     dt_next: f64,
     stats: Vec<(String, f64)>,
+    /// Wall time of this process's calls to the participant, s, and their count.
+    advance_s: f64,
+    advance_calls: u64,
+    checkpoint_s: f64,
+    checkpoint_calls: u64,
 }
 
 impl Side {
@@ -148,6 +153,9 @@ pub struct Coupling {
     map_dim: usize,
     /// Windows whose mapping was rebuilt (`rebuild_mapping`).
     pub mapping_rebuilds: u64,
+    /// Wall time of the KFBI mapping and of the acceleration, s.
+    mapping_s: f64,
+    acceleration_s: f64,
     cfg: CouplingConfig,
     accel: Accelerator,
     /// Accepted interface state on the structure nodes: [d (3N); v (3N)].
@@ -206,6 +214,10 @@ fn configure(
         dt_next: reply.dt_max,
         reply,
         stats: Vec::new(),
+        advance_s: 0.0,
+        advance_calls: 0,
+        checkpoint_s: 0.0,
+        checkpoint_calls: 0,
     })
 }
 
@@ -359,6 +371,8 @@ impl Coupling {
             map_radius,
             map_dim,
             mapping_rebuilds: 0,
+            mapping_s: 0.0,
+            acceleration_s: 0.0,
             accel,
             cfg,
             d: vec![0.0; 3 * nodes],
@@ -539,10 +553,11 @@ impl Coupling {
             dt,
             fields,
         };
-        let reply = side
-            .p
-            .advance(&req)
-            .map_err(side.err("advance", window, t))?;
+        let t0 = std::time::Instant::now();
+        let reply = side.p.advance(&req);
+        side.advance_s += t0.elapsed().as_secs_f64();
+        side.advance_calls += 1;
+        let reply = reply.map_err(side.err("advance", window, t))?;
         if reply.probes.len() != side.probes.len() {
             return Err(CouplingError::Reply {
                 role: side.role.as_str(),
@@ -574,10 +589,12 @@ impl Coupling {
         let (Some(f), Some(map)) = (self.fluid.as_mut(), self.map.as_ref()) else {
             return Ok(());
         };
+        let t0 = std::time::Instant::now();
         let mut pd = Vec::new();
         let mut pv = Vec::new();
         map.nodes_to_particles(disp, &mut pd)?;
         map.nodes_to_particles(vel, &mut pv)?;
+        self.mapping_s += t0.elapsed().as_secs_f64();
         let reply = Self::advance_side(
             f,
             window,
@@ -601,9 +618,11 @@ impl Coupling {
                 t,
             });
         }
+        let t0 = std::time::Instant::now();
         let mesh = &f.reply.mesh;
         pressure_forces(&p.values, &mesh.areas, &mesh.normals, &mut self.scratch)?;
         map.particles_to_nodes(&self.scratch, &mut self.forces)?;
+        self.mapping_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -803,6 +822,7 @@ impl Coupling {
             None
         };
         for side in [f, s].into_iter().flatten() {
+            let t0 = std::time::Instant::now();
             let r = if write {
                 side.p
                     .write_checkpoint()
@@ -812,6 +832,8 @@ impl Coupling {
                     .read_checkpoint()
                     .map_err(side.err("read_checkpoint", window, t))
             };
+            side.checkpoint_s += t0.elapsed().as_secs_f64();
+            side.checkpoint_calls += 1;
             r?;
         }
         Ok(())
@@ -928,7 +950,9 @@ impl Coupling {
                 self.structure_t = self.t + dt;
                 return Ok(());
             }
+            let t0 = std::time::Instant::now();
             x = self.accel.next(&x, &xt);
+            self.acceleration_s += t0.elapsed().as_secs_f64();
         }
     }
 
@@ -1001,6 +1025,30 @@ impl Coupling {
         self.max_iterations_seen = s.max_iterations_seen;
         self.unconverged_windows = s.unconverged_windows;
         Ok(())
+    }
+
+    /// Where this process's wall time went (s), for `summary.json`: per
+    /// participant the wall time of its `advance` and checkpoint calls
+    /// (computing and messaging; the participants report their own busy
+    /// time at `finalize`), and the coupler's mapping and acceleration.
+    pub fn time_json(&self) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        for side in [self.fluid.as_ref(), self.structure.as_ref()]
+            .into_iter()
+            .flatten()
+        {
+            let r = side.role.as_str();
+            m.insert(format!("{r}_advance_calls_s"), side.advance_s.into());
+            m.insert(format!("{r}_advance_calls"), side.advance_calls.into());
+            m.insert(format!("{r}_checkpoint_calls_s"), side.checkpoint_s.into());
+            m.insert(
+                format!("{r}_checkpoint_calls"),
+                side.checkpoint_calls.into(),
+            );
+        }
+        m.insert("mapping_s".into(), self.mapping_s.into());
+        m.insert("acceleration_s".into(), self.acceleration_s.into());
+        serde_json::Value::Object(m)
     }
 
     /// Tell every participant the run is over; returns their summary entries.

@@ -16,6 +16,7 @@ use proto::{
 };
 use scene::{ProbeSpec, RunSection, SceneDoc, SceneError};
 use serde::Deserialize;
+use std::time::Instant;
 
 /// A scene as the fluid node reads it: its own section, `[run]` and
 /// `[[probe]]`; the other sections are accepted and ignored.
@@ -56,6 +57,17 @@ pub struct FluidParticipant {
     fluid: Option<Fluid>,
     checkpoint: Option<FluidState>,
     threads: Option<rayon::ThreadPool>,
+    /// Time spent inside the calls, s (reported by `finalize`, so the
+    /// coupler can tell computing from messaging).
+    busy: Busy,
+}
+
+#[derive(Default)]
+struct Busy {
+    /// `advance` with iteration 0 (a window's first pass) and later ones.
+    first_s: f64,
+    repeat_s: f64,
+    checkpoint_s: f64,
 }
 
 fn numerical(e: FluidError) -> ParticipantError {
@@ -153,15 +165,18 @@ impl Participant for FluidParticipant {
     }
 
     fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let t0 = Instant::now();
         let fluid = self.fluid()?;
         let s = fluid.state().clone();
         // The coupler will repeat the steps from here: keep their caches.
         fluid.expect_repeat();
         self.checkpoint = Some(s);
+        self.busy.checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
     fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let t0 = Instant::now();
         let s = self
             .checkpoint
             .clone()
@@ -169,10 +184,12 @@ impl Participant for FluidParticipant {
         let fluid = self.fluid()?;
         fluid.set_state(s).map_err(numerical)?;
         fluid.expect_repeat();
+        self.busy.checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        let t0 = Instant::now();
         let pool = self.threads.take();
         let out = match self.fluid.as_mut() {
             None => Err(ParticipantError::state("configure has not been called")),
@@ -182,6 +199,12 @@ impl Participant for FluidParticipant {
             },
         };
         self.threads = pool;
+        let dt = t0.elapsed().as_secs_f64();
+        if req.iteration == 0 {
+            self.busy.first_s += dt;
+        } else {
+            self.busy.repeat_s += dt;
+        }
         out
     }
 
@@ -222,6 +245,11 @@ impl Participant for FluidParticipant {
     }
 
     fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        let busy = [
+            ("busy_advance_first_s", self.busy.first_s),
+            ("busy_advance_repeat_s", self.busy.repeat_s),
+            ("busy_checkpoint_s", self.busy.checkpoint_s),
+        ];
         let fluid = self.fluid()?;
         let s = fluid.state();
         let mean_it = if s.ppe_solves > 0 {
@@ -236,7 +264,10 @@ impl Participant for FluidParticipant {
                 ("particles_fluid".into(), fluid.count(Kind::Fluid) as f64),
                 ("particles_total".into(), fluid.len() as f64),
                 ("mean_ppe_iterations".into(), mean_it),
-            ],
+            ]
+            .into_iter()
+            .chain(busy.iter().map(|&(k, v)| (k.to_string(), v)))
+            .collect(),
         })
     }
 }

@@ -15,12 +15,15 @@ use proto::{
 };
 use scene::SceneDoc;
 use serde::{Deserialize, Serialize};
+use std::time::Instant;
 
 /// The structure participant.
 #[derive(Default)]
 pub struct StructureParticipant {
     solver: Option<Solver>,
     checkpoint: Option<State>,
+    /// Time spent inside `advance`, s (reported by `finalize`).
+    busy_advance_s: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -126,7 +129,11 @@ impl Participant for StructureParticipant {
                 req.version
             )));
         }
-        let s = self.solver_mut()?;
+        let t0 = Instant::now();
+        let s = self
+            .solver
+            .as_mut()
+            .ok_or_else(|| ParticipantError::state("not configured: call configure first"))?;
         let tol = 1e-9 * req.t.abs().max(1.0);
         if (req.t - s.state.t).abs() > tol {
             return Err(ParticipantError::state(format!(
@@ -147,6 +154,12 @@ impl Participant for StructureParticipant {
         let substeps = s.advance(req.dt).map_err(to_perr)?;
         let disp = s.model.nodal_vectors(&s.state.y);
         let vel = Self::nodal_velocity(s);
+        let probes = s.probe_values();
+        let stats = vec![
+            ("kinetic_energy".into(), s.kinetic_energy()),
+            ("strain_energy".into(), s.strain_energy()),
+        ];
+        self.busy_advance_s += t0.elapsed().as_secs_f64();
         Ok(AdvanceReply {
             version: PROTOCOL_VERSION,
             fields: vec![
@@ -154,12 +167,9 @@ impl Participant for StructureParticipant {
                 Field::new("velocity", 3, vel),
             ],
             dt_next: f64::INFINITY,
-            probes: s.probe_values(),
+            probes,
             substeps,
-            stats: vec![
-                ("kinetic_energy".into(), s.kinetic_energy()),
-                ("strain_energy".into(), s.strain_energy()),
-            ],
+            stats,
         })
     }
 
@@ -215,6 +225,7 @@ impl Participant for StructureParticipant {
     }
 
     fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        let busy = self.busy_advance_s;
         let s = self.solver_mut()?;
         Ok(FinalizeReply {
             version: PROTOCOL_VERSION,
@@ -226,6 +237,7 @@ impl Participant for StructureParticipant {
                     "structure_factorizations".into(),
                     s.newmark.factorizations as f64,
                 ),
+                ("busy_advance_s".into(), busy),
             ],
         })
     }

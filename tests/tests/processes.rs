@@ -51,6 +51,26 @@ fn coupled_run_over_zenoh_equals_in_process_run() {
     assert_eq!(s["scheme"], "implicit/iqn-ils");
     assert!(s["windows"].as_u64().unwrap_or(0) >= 200);
     assert!(s["mean_iterations"].as_f64().unwrap_or(0.0) >= 1.0);
+    // Where the time went: one fluid advance per iteration, and the
+    // nodes' own busy time inside those calls is part of their wall time.
+    let ts = &s["time_s"];
+    let iterations = (s["mean_iterations"].as_f64().unwrap_or(0.0)
+        * s["windows"].as_f64().unwrap_or(0.0))
+    .round() as u64;
+    assert_eq!(ts["fluid_advance_calls"].as_u64(), Some(iterations), "{ts}");
+    let calls = ts["fluid_advance_calls_s"].as_f64().unwrap_or(0.0);
+    let busy = s["fluid_busy_advance_first_s"].as_f64().unwrap_or(-1.0)
+        + s["fluid_busy_advance_repeat_s"].as_f64().unwrap_or(-1.0);
+    assert!(
+        busy > 0.0 && busy <= calls,
+        "busy {busy} s, calls {calls} s"
+    );
+    let sbusy = s["structure_busy_advance_s"].as_f64().unwrap_or(-1.0);
+    let scalls = ts["structure_advance_calls_s"].as_f64().unwrap_or(0.0);
+    assert!(
+        sbusy > 0.0 && sbusy <= scalls,
+        "structure busy {sbusy} s, calls {scalls} s"
+    );
     let (h, rows) = csv(&zen.join("coupling.csv"));
     assert_eq!(&h[..5], &["window", "t", "dt", "iterations", "residual"]);
     assert_eq!(rows.len() as u64, s["windows"].as_u64().unwrap_or(0));
