@@ -269,10 +269,28 @@ impl ProbeSet {
                         .filter(|&i| s.kind[i] == Kind::Fluid)
                         .map(|i| (s.pos[i][*axis], i))
                         .collect();
-                    cand.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                    // Frontmost first (ties by index). The answer is nearly
+                    // always among the first few, so only the first K are
+                    // put in order, and the whole list only if none of
+                    // them qualifies (the coupler asks for the probes after
+                    // every fluid pass: a full sort took about 1 ms there).
+                    let order = |a: &(f64, usize), b: &(f64, usize)| {
+                        b.0.total_cmp(&a.0).then(a.1.cmp(&b.1))
+                    };
+                    const K: usize = 64;
+                    if cand.len() > K {
+                        cand.select_nth_unstable_by(K, order);
+                        cand[..K].sort_by(order);
+                    } else {
+                        cand.sort_by(order);
+                    }
                     let re2 = p.rn.re * p.rn.re;
                     let mut front = f64::NAN;
-                    for &(x, i) in &cand {
+                    for k in 0..cand.len() {
+                        if k == K {
+                            cand[K..].sort_by(order);
+                        }
+                        let (x, i) = cand[k];
                         let pi = s.pos[i];
                         let has = cand.par_iter().any(|&(_, j)| {
                             j != i && {
