@@ -692,7 +692,10 @@ impl Coupling {
             skipped_structure: false,
         };
         if self.cfg.rebuild_mapping && self.is_coupled() {
-            self.rebuild_mapping()?;
+            let t0 = std::time::Instant::now();
+            let r = self.rebuild_mapping();
+            self.mapping_s += t0.elapsed().as_secs_f64();
+            r?;
         }
         if !self.is_coupled() {
             if let Some(f) = self.fluid.as_mut() {
@@ -862,7 +865,7 @@ impl Coupling {
                 if self.can_skip() {
                     report.skipped_structure = true;
                     report.iterations = 1;
-                    self.accel.end_window();
+                    self.end_window();
                     return Ok(());
                 }
                 self.catch_up()?;
@@ -899,7 +902,7 @@ impl Coupling {
             if k >= self.cfg.min_iterations && converged {
                 report.iterations = k;
                 report.residual = rel;
-                self.accel.end_window();
+                self.end_window();
                 self.accept(d, v);
                 self.structure_t = self.t + dt;
                 return Ok(());
@@ -945,7 +948,7 @@ impl Coupling {
                     residual = report.residual,
                     "coupling reached max_iterations; the iterate with the smallest residual accepted"
                 );
-                self.accel.end_window();
+                self.end_window();
                 self.accept(d, v);
                 self.structure_t = self.t + dt;
                 return Ok(());
@@ -1027,10 +1030,21 @@ impl Coupling {
         Ok(())
     }
 
+    /// End the accelerator's window (IQN-IMVJ updates its Jacobian here), timed.
+    fn end_window(&mut self) {
+        let t0 = std::time::Instant::now();
+        self.accel.end_window();
+        self.acceleration_s += t0.elapsed().as_secs_f64();
+    }
+
     /// Where this process's wall time went (s), for `summary.json`: per
     /// participant the wall time of its `advance` and checkpoint calls
     /// (computing and messaging; the participants report their own busy
-    /// time at `finalize`), and the coupler's mapping and acceleration.
+    /// time at `finalize`), and the coupler's mapping (KFBI and the
+    /// pressure-to-force step) and acceleration. Counted since this process
+    /// started (a resumed run counts from the resume; windows rolled back
+    /// after a re-attach count twice); `configure`, `snapshot`,
+    /// `save_state` and `load_state` are not included.
     pub fn time_json(&self) -> serde_json::Value {
         let mut m = serde_json::Map::new();
         for side in [self.fluid.as_ref(), self.structure.as_ref()]

@@ -217,6 +217,16 @@ impl Participant for FluidParticipant {
         let points = idx.iter().map(|&i| s.pos[i]).collect();
         let pressure = idx.iter().map(|&i| s.pressure[i]).collect();
         let velocity = idx.iter().flat_map(|&i| s.vel[i]).collect();
+        // Displacement from the start and the stable id, to follow a
+        // particle between frames.
+        let displacement = idx
+            .iter()
+            .flat_map(|&i| {
+                let (a, b) = (s.pos[i], s.rest[i]);
+                [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+            })
+            .collect();
+        let id = idx.iter().map(|&i| f64::from(s.id[i])).collect();
         Ok(Snapshot {
             version: PROTOCOL_VERSION,
             t: s.t,
@@ -225,6 +235,8 @@ impl Participant for FluidParticipant {
             scalars: vec![
                 Field::new("pressure", 1, pressure),
                 Field::new("velocity", 3, velocity),
+                Field::new("displacement", 3, displacement),
+                Field::new("id", 1, id),
             ],
         })
     }

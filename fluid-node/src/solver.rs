@@ -49,7 +49,8 @@ pub struct FluidState {
     pub parent: Vec<u32>,
     /// Interface index for flexible-patch particles, else `u32::MAX`.
     pub patch: Vec<u32>,
-    /// Rest position (used for patch particles).
+    /// Initial position: patch particles move from it with the wall, and
+    /// the fluid's displacement output is measured from it.
     pub rest: Vec<[f64; 3]>,
     /// Current patch displacement and velocity per interface point.
     pub patch_disp: Vec<[f64; 3]>,

@@ -22,8 +22,10 @@ use std::time::Instant;
 pub struct StructureParticipant {
     solver: Option<Solver>,
     checkpoint: Option<State>,
-    /// Time spent inside `advance`, s (reported by `finalize`).
+    /// Time spent inside `advance` and the checkpoint calls, s (reported
+    /// by `finalize`).
     busy_advance_s: f64,
+    busy_checkpoint_s: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -108,17 +110,21 @@ impl Participant for StructureParticipant {
     }
 
     fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let t0 = Instant::now();
         let st = self.solver_mut()?.state.clone();
         self.checkpoint = Some(st);
+        self.busy_checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
     fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        let t0 = Instant::now();
         let cp = self
             .checkpoint
             .clone()
             .ok_or_else(|| ParticipantError::state("read_checkpoint without write_checkpoint"))?;
         self.solver_mut()?.state = cp;
+        self.busy_checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -225,7 +231,7 @@ impl Participant for StructureParticipant {
     }
 
     fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
-        let busy = self.busy_advance_s;
+        let (busy, busy_ckpt) = (self.busy_advance_s, self.busy_checkpoint_s);
         let s = self.solver_mut()?;
         Ok(FinalizeReply {
             version: PROTOCOL_VERSION,
@@ -238,6 +244,7 @@ impl Participant for StructureParticipant {
                     s.newmark.factorizations as f64,
                 ),
                 ("busy_advance_s".into(), busy),
+                ("busy_checkpoint_s".into(), busy_ckpt),
             ],
         })
     }

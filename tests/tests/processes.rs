@@ -65,8 +65,10 @@ fn coupled_run_over_zenoh_equals_in_process_run() {
         busy > 0.0 && busy <= calls,
         "busy {busy} s, calls {calls} s"
     );
-    let sbusy = s["structure_busy_advance_s"].as_f64().unwrap_or(-1.0);
-    let scalls = ts["structure_advance_calls_s"].as_f64().unwrap_or(0.0);
+    let sbusy = s["structure_busy_advance_s"].as_f64().unwrap_or(-1.0)
+        + s["structure_busy_checkpoint_s"].as_f64().unwrap_or(-1.0);
+    let scalls = ts["structure_advance_calls_s"].as_f64().unwrap_or(0.0)
+        + ts["structure_checkpoint_calls_s"].as_f64().unwrap_or(0.0);
     assert!(
         sbusy > 0.0 && sbusy <= scalls,
         "structure busy {sbusy} s, calls {scalls} s"
