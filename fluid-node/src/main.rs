@@ -90,13 +90,7 @@ fn snapshot(fluid: &Fluid, path: &Path) -> std::io::Result<()> {
     let v: Vec<[f64; 3]> = idx.iter().map(|&i| s.vel[i]).collect();
     // Displacement from the particle's initial position, and its stable id,
     // so a particle can be followed between frames (ParaView: Threshold on id).
-    let d: Vec<[f64; 3]> = idx
-        .iter()
-        .map(|&i| {
-            let (a, b) = (s.pos[i], s.rest[i]);
-            [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-        })
-        .collect();
+    let d: Vec<[f64; 3]> = idx.iter().map(|&i| s.displacement(i)).collect();
     let id: Vec<f64> = idx.iter().map(|&i| f64::from(s.id[i])).collect();
     write_vtp(
         path,

@@ -219,13 +219,7 @@ impl Participant for FluidParticipant {
         let velocity = idx.iter().flat_map(|&i| s.vel[i]).collect();
         // Displacement from the start and the stable id, to follow a
         // particle between frames.
-        let displacement = idx
-            .iter()
-            .flat_map(|&i| {
-                let (a, b) = (s.pos[i], s.rest[i]);
-                [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-            })
-            .collect();
+        let displacement = idx.iter().flat_map(|&i| s.displacement(i)).collect();
         let id = idx.iter().map(|&i| f64::from(s.id[i])).collect();
         Ok(Snapshot {
             version: PROTOCOL_VERSION,

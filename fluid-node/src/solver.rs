@@ -62,6 +62,13 @@ pub struct FluidState {
     pub ppe_solves: u64,
 }
 
+impl FluidState {
+    /// Particle i's displacement from its initial position, m.
+    pub fn displacement(&self, i: usize) -> [f64; 3] {
+        sub(&self.pos[i], &self.rest[i])
+    }
+}
+
 /// Displacement and velocity of each interface point (m, m/s).
 pub type PatchFields<'a> = (&'a [[f64; 3]], &'a [[f64; 3]]);
 
@@ -431,7 +438,7 @@ impl Fluid {
             .into_par_iter()
             .filter(|&i| s.kind[i] == Kind::Fluid)
             .map(|i| {
-                let d = sub(&s.pos[i], &s.rest[i]);
+                let d = s.displacement(i);
                 dot3(&d, &d).sqrt()
             })
             .reduce(|| 0.0, f64::max)

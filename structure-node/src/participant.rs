@@ -136,10 +136,7 @@ impl Participant for StructureParticipant {
             )));
         }
         let t0 = Instant::now();
-        let s = self
-            .solver
-            .as_mut()
-            .ok_or_else(|| ParticipantError::state("not configured: call configure first"))?;
+        let s = self.solver_mut()?;
         let tol = 1e-9 * req.t.abs().max(1.0);
         if (req.t - s.state.t).abs() > tol {
             return Err(ParticipantError::state(format!(
