@@ -592,6 +592,7 @@ fn run_cmd(mut args: RunArgs) -> Result<ExitCode> {
         name: sc.run.name.clone(),
         end_time: sc.run.end_time,
         output_interval: sc.run.output_interval,
+        probe_interval: sc.run.probe_interval(),
         vtk: sc.run.vtk,
         out: Some(args.out.clone()),
         checkpoint_interval,

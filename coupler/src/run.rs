@@ -22,6 +22,9 @@ pub struct RunOptions {
     pub name: String,
     pub end_time: f64,
     pub output_interval: f64,
+    /// Interval between rows of `probes.csv` (`run.probe_interval`; 0 =
+    /// every window). Rows are also written at every snapshot time.
+    pub probe_interval: f64,
     pub vtk: bool,
     /// Output directory; None keeps everything in memory (tests).
     pub out: Option<PathBuf>,
@@ -493,15 +496,21 @@ fn window(
 ) -> Result<(), CouplingError> {
     let eps = 1e-9 * opts.output_interval;
     let next_out = (*k_out as f64 * opts.output_interval).min(opts.end_time);
-    let dt = c.next_dt(next_out - c.time());
+    let next_probe = scene::next_probe_time(c.time(), opts.probe_interval, opts.end_time);
+    let dt = c.next_dt(next_out.min(next_probe) - c.time());
     let report = c.step(dt)?;
     out.window(&report)?;
     out.energy.update(c);
     progress.window(&report, opts.end_time);
-    if c.time() >= next_out - eps {
+    let at_out = c.time() >= next_out - eps;
+    let at_probe =
+        opts.probe_interval <= 0.0 || c.time() >= next_probe - 1e-9 * opts.probe_interval;
+    if at_out || at_probe {
         let values = c.probe_values();
         out.probes.push(c.time(), &values)?;
         rows.push((c.time(), values));
+    }
+    if at_out {
         out.snapshot(c, c.time())?;
         *k_out += 1;
         if opts.checkpoint_interval > 0 && c.windows() - *last_ckpt >= opts.checkpoint_interval {

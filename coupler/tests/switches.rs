@@ -52,6 +52,7 @@ fn run_scene(file: &str, sets: &[&str], fluid: bool) -> RunResult {
         name: file.into(),
         end_time: end,
         output_interval: 0.001,
+        probe_interval: 0.001,
         vtk: false,
         out: None,
         checkpoint_interval: 0,

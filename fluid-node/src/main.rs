@@ -167,17 +167,23 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     if sc.run.vtk {
         boundary_snapshot(&fluid, &out.join("boundary.vtp"))?;
     }
-    let emit = |fluid: &mut Fluid, writer: &mut ProbeWriter, pvd: &mut PvdSeries| -> Result<()> {
-        let t = fluid.state().t;
-        let v = fluid.probe_values();
-        writer.push(t, &v)?;
+    let snap = |fluid: &Fluid, pvd: &mut PvdSeries| -> Result<()> {
         if sc.run.vtk {
             snapshot(fluid, &pvd.next_path())?;
-            pvd.push(t)?;
+            pvd.push(fluid.state().t)?;
         }
         Ok(())
     };
-    emit(&mut fluid, &mut writer, &mut pvd)?;
+    let probe_row = |fluid: &mut Fluid, writer: &mut ProbeWriter| -> Result<()> {
+        let t = fluid.state().t;
+        let v = fluid.probe_values();
+        writer.push(t, &v)?;
+        Ok(())
+    };
+    probe_row(&mut fluid, &mut writer)?;
+    snap(&fluid, &mut pvd)?;
+    let probe_interval = sc.run.probe_interval();
+    let end = sc.run.end_time;
     let wall = Instant::now();
     let mut tot = Totals::default();
     let mut k = 1u64;
@@ -185,17 +191,30 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let mut failure = None;
     loop {
         let t = fluid.state().t;
-        if t >= sc.run.end_time - 1e-12 {
+        if t >= end - 1e-12 {
             break;
         }
-        let target = (k as f64 * sc.run.output_interval).min(sc.run.end_time);
-        k += 1;
-        if target <= t {
+        let next_out = (k as f64 * sc.run.output_interval).min(end);
+        if next_out <= t {
+            k += 1;
             continue;
+        }
+        let mut target = next_out.min(scene::next_probe_time(t, probe_interval, end));
+        if probe_interval <= 0.0 {
+            // One step, the one `advance_to(target)` would take first.
+            let dt = fluid.next_step_dt(target);
+            if dt < target - t {
+                target = t + dt;
+            }
         }
         match fluid.advance_to(target, None, |s| tot.add(s)) {
             Ok(_) => {
-                emit(&mut fluid, &mut writer, &mut pvd)?;
+                probe_row(&mut fluid, &mut writer)?;
+                if fluid.state().t < next_out - 1e-9 * sc.run.output_interval {
+                    continue;
+                }
+                k += 1;
+                snap(&fluid, &mut pvd)?;
                 let el = wall.elapsed().as_secs_f64();
                 tracing::info!(
                     t = format!("{:.4}", fluid.state().t),

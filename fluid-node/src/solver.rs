@@ -1339,6 +1339,23 @@ impl Fluid {
     /// Advance to `t_end` with sub-steps of at most [`Self::dt_allowed`];
     /// the patch moves linearly from its current state to (`disp`, `vel`)
     /// at `t_end`. Returns the number of steps and the summed statistics.
+    /// The step [`Fluid::advance_to`]`(t_end)` takes next from the current
+    /// state: the allowed step, or what is left to `t_end` if that is
+    /// about as long, or half of what is left if the allowed step is over
+    /// half of it (no sliver step at the end).
+    pub fn next_step_dt(&self, t_end: f64) -> f64 {
+        let eps = 1e-9 * self.params.dt_max;
+        let remaining = t_end - self.state.t;
+        let dt = self.dt_allowed();
+        if dt >= remaining - eps {
+            remaining
+        } else if dt > 0.5 * remaining {
+            0.5 * remaining
+        } else {
+            dt
+        }
+    }
+
     pub fn advance_to(
         &mut self,
         t_end: f64,
@@ -1353,12 +1370,7 @@ impl Fluid {
         let mut vbuf = v0.clone();
         while t_end - self.state.t > eps {
             let remaining = t_end - self.state.t;
-            let mut dt = self.dt_allowed();
-            if dt >= remaining - eps {
-                dt = remaining;
-            } else if dt > 0.5 * remaining {
-                dt = 0.5 * remaining;
-            }
+            let dt = self.next_step_dt(t_end);
             let last = dt == remaining;
             let pe = match patch_end {
                 Some((d1, v1)) => {

@@ -24,8 +24,16 @@ pub struct RunSection {
     pub name: String,
     /// Physical end time, s.
     pub end_time: f64,
-    /// Interval between output rows and snapshots, s.
+    /// Interval between snapshots (and, unless `probe_interval` says
+    /// otherwise, probe rows), s.
     pub output_interval: f64,
+    /// Interval between rows of `probes.csv`, s; 0 = every time step
+    /// (`fluid-node run`, `structure-node run`) or coupling window
+    /// (`coupler run`). Default: `output_interval`. Rows are also written
+    /// at every snapshot time. A wall-pressure spike lasts a few ms: a
+    /// coarser sampling picks an arbitrary point of it.
+    #[serde(default)]
+    pub probe_interval: Option<f64>,
     /// Write VTK snapshots (default true).
     #[serde(default = "yes")]
     pub vtk: bool,
@@ -47,11 +55,34 @@ impl RunSection {
                 "must be a positive number of seconds",
             ));
         }
+        if let Some(p) = self.probe_interval {
+            if !(p.is_finite() && p >= 0.0) {
+                return Err(doc.invalid(
+                    "run.probe_interval",
+                    "must be 0 (every step) or a positive number of seconds",
+                ));
+            }
+        }
         if self.name.trim().is_empty() {
             return Err(doc.invalid("run.name", "must not be empty"));
         }
         Ok(())
     }
+
+    /// The interval between probe rows (0 = every step or window).
+    pub fn probe_interval(&self) -> f64 {
+        self.probe_interval.unwrap_or(self.output_interval)
+    }
+}
+
+/// The first probe time after `t` on the grid of `interval` (∞ for
+/// `interval` 0, which writes a row after every step instead), at most `end`.
+pub fn next_probe_time(t: f64, interval: f64, end: f64) -> f64 {
+    if interval <= 0.0 {
+        return f64::INFINITY;
+    }
+    let k = (t / interval + 1e-9).floor() + 1.0;
+    (k * interval).min(end)
 }
 
 /// What a probe measures.
@@ -141,4 +172,54 @@ pub fn validate_probes(doc: &SceneDoc, probes: &[ProbeSpec]) -> Result<(), Scene
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_section(extra: &str) -> Result<RunSection, SceneError> {
+        let text = format!("[run]\nname = \"a\"\nend_time = 1.0\noutput_interval = 0.1\n{extra}");
+        let doc = SceneDoc::from_text("s.toml", &text, &[])?;
+        #[derive(Deserialize)]
+        struct Top {
+            run: RunSection,
+        }
+        let top: Top = doc.parse()?;
+        top.run.validate(&doc)?;
+        Ok(top.run)
+    }
+
+    #[test]
+    fn probe_interval_defaults_to_output_interval_and_is_checked() {
+        assert_eq!(run_section("").unwrap().probe_interval(), 0.1);
+        assert_eq!(
+            run_section("probe_interval = 0\n")
+                .unwrap()
+                .probe_interval(),
+            0.0
+        );
+        assert_eq!(
+            run_section("probe_interval = 0.02\n")
+                .unwrap()
+                .probe_interval(),
+            0.02
+        );
+        let e = run_section("probe_interval = -1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("run.probe_interval"), "{e}");
+    }
+
+    #[test]
+    fn next_probe_time_is_on_the_grid_and_capped() {
+        assert_eq!(next_probe_time(0.0, 0.0, 1.0), f64::INFINITY);
+        assert_eq!(next_probe_time(0.0, 0.25, 1.0), 0.25);
+        // On a grid point (as a window landing there leaves it): the next one.
+        assert_eq!(next_probe_time(0.5, 0.25, 1.0), 0.75);
+        assert_eq!(next_probe_time(0.3, 0.25, 1.0), 0.5);
+        assert_eq!(next_probe_time(0.9, 0.25, 1.0), 1.0);
+        // Rounding: 3 × 0.1 is 0.30000000000000004, still grid point 3.
+        assert!((next_probe_time(3.0 * 0.1, 0.1, 1.0) - 0.4).abs() < 1e-15);
+    }
 }

@@ -129,6 +129,7 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let end = scene.run.end_time;
     let steps = (end / dt * (1.0 - 1e-12)).ceil().max(1.0) as u64;
     let every = (scene.run.output_interval / dt).round().max(1.0) as u64;
+    let probe_every = (scene.run.probe_interval() / dt).round().max(1.0) as u64;
     probes.push(0.0, &solver.probe_values())?;
     if let Some(s) = series.as_mut() {
         write_snapshot(s, &solver)?;
@@ -150,9 +151,11 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
             break;
         }
         done = k;
-        if k % every == 0 || k == steps {
-            let t = solver.state.t;
-            probes.push(t, &solver.probe_values())?;
+        let at_out = k % every == 0 || k == steps;
+        if at_out || k % probe_every == 0 {
+            probes.push(solver.state.t, &solver.probe_values())?;
+        }
+        if at_out {
             if let Some(s) = series.as_mut() {
                 write_snapshot(s, &solver)?;
             }
