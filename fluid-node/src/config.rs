@@ -161,6 +161,12 @@ pub struct PpeSpec {
     /// identity row (P = 0) too, only to measure what the compaction saves.
     #[serde(default = "d_true_ppe")]
     pub compact_rows: bool,
+    /// A step repeated by coupling iterations starts its PCG from the
+    /// solution extrapolated over its earlier passes (default true), the
+    /// solution being close to affine in the wall patch's motion; `false`
+    /// starts from the last pass's solution.
+    #[serde(default = "d_true_ppe")]
+    pub extrapolate_warm_start: bool,
 }
 
 fn d_true_ppe() -> bool {
@@ -200,6 +206,7 @@ impl Default for PpeSpec {
             preconditioner: d_pre(),
             coarse_cell: d_coarse(),
             compact_rows: true,
+            extrapolate_warm_start: true,
         }
     }
 }

@@ -326,10 +326,11 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
     };
     let (mut iters, mut maxit) = (0u64, 0u32);
     let (mut unconverged, mut fallback) = (0u32, 0u32);
-    let (mut warm, mut reused) = (0u32, 0u32);
+    let (mut warm, mut reused, mut extrapolated) = (0u32, 0u32, 0u32);
     let substeps = fluid
         .advance_to(req.t + req.dt, patch, |st| {
             warm += st.warm_started as u32;
+            extrapolated += st.warm_extrapolated as u32;
             reused += st.search_reused as u32;
             iters += st.ppe_iterations as u64;
             maxit = maxit.max(st.ppe_iterations);
@@ -361,6 +362,8 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             // Sub-steps repeated from a checkpoint that reused the previous
             // iterate's PPE solution / neighbour lists.
             ("ppe_warm_started_steps".into(), warm as f64),
+            // ... of which started from the extrapolation over earlier passes.
+            ("ppe_extrapolated_steps".into(), extrapolated as f64),
             ("search_reused_steps".into(), reused as f64),
             ("kinetic_energy".into(), ke),
             ("potential_energy".into(), pe),

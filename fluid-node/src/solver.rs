@@ -113,6 +113,8 @@ pub struct Params {
     /// the previous pass's values, which are the same bit for bit. On by
     /// default; off only to check that claim.
     pub incremental_repeats: bool,
+    /// `fluid.ppe.extrapolate_warm_start`.
+    pub extrapolate_warm_start: bool,
     pub reorder: u32,
     /// Tank inner box.
     pub lo: [f64; 3],
@@ -158,6 +160,9 @@ pub struct StepStats {
     pub search_reused: bool,
     /// The PPE was warm-started from the same step's previous solution.
     pub warm_started: bool,
+    /// ... extrapolated from the step's earlier passes (see
+    /// `extrapolate_warm_start`).
+    pub warm_extrapolated: bool,
     /// V*, r* and the surface stage were recomputed only next to the wall
     /// patch (`Params::incremental_repeats`).
     pub incremental: bool,
@@ -237,6 +242,8 @@ struct Scratch {
     warm: Vec<WarmStart>,
     /// Buffers of dropped warm starts, reused.
     warm_spare: Vec<Vec<f64>>,
+    /// The warm start extrapolated from a step's earlier passes (by id).
+    warm_x: Vec<f64>,
 }
 
 /// A PPE solution kept for a repeated step (see `Scratch::warm`).
@@ -244,7 +251,17 @@ struct WarmStart {
     step: u64,
     t_bits: u64,
     by_id: Vec<f64>,
+    /// The wall patch's displacement and velocity × Δt at that pass (the
+    /// only input that changes between coupling iterations), and up to
+    /// [`WARM_HISTORY`] earlier passes' (input, solution) pairs.
+    input: Vec<f64>,
+    older: Vec<(Vec<f64>, Vec<f64>)>,
 }
+
+/// Earlier passes kept per repeated step for the extrapolated warm start,
+/// only for a window's first [`WARM_HISTORY_STEPS`] sub-steps (memory).
+const WARM_HISTORY: usize = 3;
+const WARM_HISTORY_STEPS: usize = 2;
 
 /// How many steps keep a warm start: the sub-steps of one coupling window
 /// (a longer window repeats its first `WARM_STEPS` sub-steps warm only).
@@ -337,6 +354,7 @@ impl Fluid {
             gradient_correction: f.stabilization.gradient_correction,
             gradient_skips_zero_pressure_walls: f.stabilization.gradient_skips_zero_pressure_walls,
             incremental_repeats: true,
+            extrapolate_warm_start: f.ppe.extrapolate_warm_start,
             reorder: f.reorder_interval,
             lo,
             hi,
@@ -946,12 +964,22 @@ impl Fluid {
         // Warm start: the state's pressure, or this step's last solution
         // when the step is repeated (implicit coupling iterations).
         let key = (s.step, s.t.to_bits());
-        let warm = sc
+        let found = sc
             .warm
             .iter()
-            .find(|w| (w.step, w.t_bits) == key && w.by_id.len() == n)
-            .map(|w| w.by_id.as_slice());
-        st.warm_started = warm.is_some();
+            .find(|w| (w.step, w.t_bits) == key && w.by_id.len() == n);
+        st.warm_started = found.is_some();
+        let warm = match found {
+            Some(w)
+                if p.extrapolate_warm_start
+                    && extrapolate_warm_start(w, &patch_input(s, dt), &mut sc.warm_x) =>
+            {
+                st.warm_extrapolated = true;
+                Some(sc.warm_x.as_slice())
+            }
+            Some(w) => Some(w.by_id.as_slice()),
+            None => None,
+        };
         {
             let row_of = &sc.row_of;
             let surface = &sc.surface;
@@ -1247,7 +1275,7 @@ impl Fluid {
         let sc = &mut self.scratch;
         let state = &mut self.state;
         if sc.repeat_from.is_some() {
-            keep_warm_start(sc, state);
+            keep_warm_start(sc, state, dt);
         }
         std::mem::swap(&mut state.pos, &mut sc.pos_new);
         std::mem::swap(&mut state.vel, &mut sc.vel_new);
@@ -1477,21 +1505,40 @@ fn aggregate_rows(
 /// Keep this step's PPE solution (by particle id) as the warm start of the
 /// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
 /// ones before the last restored state are dropped by `set_state`.
-fn keep_warm_start(sc: &mut Scratch, state: &FluidState) {
+fn keep_warm_start(sc: &mut Scratch, state: &FluidState, dt: f64) {
     let n = state.pos.len();
     let key = (state.step, state.t.to_bits());
     let at = match sc.warm.iter().position(|w| (w.step, w.t_bits) == key) {
-        Some(k) => k,
+        Some(k) => {
+            // A repeat: the previous pass becomes history (extrapolation).
+            if k < WARM_HISTORY_STEPS && sc.warm[k].by_id.len() == n {
+                let spare = sc.warm_spare.pop().unwrap_or_default();
+                let w = &mut sc.warm[k];
+                let old = (
+                    std::mem::take(&mut w.input),
+                    std::mem::replace(&mut w.by_id, spare),
+                );
+                if w.older.len() == WARM_HISTORY {
+                    let (_, x) = w.older.remove(0);
+                    sc.warm_spare.push(x);
+                }
+                w.older.push(old);
+            }
+            k
+        }
         None if sc.warm.len() < WARM_STEPS => {
             sc.warm.push(WarmStart {
                 step: key.0,
                 t_bits: key.1,
                 by_id: sc.warm_spare.pop().unwrap_or_default(),
+                input: Vec::new(),
+                older: Vec::new(),
             });
             sc.warm.len() - 1
         }
         None => return,
     };
+    sc.warm[at].input = patch_input(state, dt);
     let w = &mut sc.warm[at].by_id;
     w.clear();
     w.resize(n, 0.0);
@@ -1501,6 +1548,110 @@ fn keep_warm_start(sc: &mut Scratch, state: &FluidState) {
             w[state.id[i] as usize] = sc.x[r as usize];
         }
     }
+}
+
+/// What changes between the passes of a repeated step: the wall patch's
+/// displacement and velocity × Δt at its end.
+fn patch_input(s: &FluidState, dt: f64) -> Vec<f64> {
+    let mut u = Vec::with_capacity(6 * s.patch_disp.len());
+    u.extend(s.patch_disp.iter().flatten());
+    u.extend(s.patch_vel.iter().flatten().map(|v| v * dt));
+    u
+}
+
+/// The PPE solution is close to affine in the patch input `u` between the
+/// passes of a repeated step. Fit u ≈ u_k + Σ αᵢ (uᵢ − u_k) over the earlier
+/// passes (least squares) and write x_k + Σ αᵢ (xᵢ − x_k) into `out`.
+/// False (use x_k) without history, for a fit that explains little of the
+/// change, or for large coefficients.
+fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool {
+    let m = w.older.len();
+    if m == 0 || w.input.len() != u.len() || u.is_empty() {
+        return false;
+    }
+    if w.older
+        .iter()
+        .any(|(ui, xi)| ui.len() != u.len() || xi.len() != w.by_id.len())
+    {
+        return false;
+    }
+    let uk = &w.input;
+    let delta: Vec<f64> = u.iter().zip(uk).map(|(a, b)| a - b).collect();
+    let dd: f64 = delta.iter().map(|x| x * x).sum();
+    if dd == 0.0 {
+        return false;
+    }
+    // Normal equations G α = h, G = DᵀD (m ≤ WARM_HISTORY).
+    let cols: Vec<Vec<f64>> = w
+        .older
+        .iter()
+        .map(|(ui, _)| ui.iter().zip(uk).map(|(a, b)| a - b).collect())
+        .collect();
+    let mut g = [[0.0f64; WARM_HISTORY + 1]; WARM_HISTORY];
+    for i in 0..m {
+        for j in 0..m {
+            g[i][j] = dot_seq(&cols[i], &cols[j]);
+        }
+        g[i][m] = dot_seq(&cols[i], &delta);
+    }
+    let trace: f64 = (0..m).map(|i| g[i][i]).sum();
+    if trace <= 0.0 {
+        return false;
+    }
+    for (i, row) in g.iter_mut().enumerate().take(m) {
+        row[i] += 1e-10 * trace;
+    }
+    // Gaussian elimination with partial pivoting.
+    for c in 0..m {
+        let piv = (c..m)
+            .max_by(|&a, &b| g[a][c].abs().total_cmp(&g[b][c].abs()))
+            .unwrap_or(c);
+        g.swap(c, piv);
+        if g[c][c].abs() <= 1e-14 * trace {
+            return false;
+        }
+        let pivot_row = g[c];
+        for row in g.iter_mut().take(m).skip(c + 1) {
+            let f = row[c] / pivot_row[c];
+            for (x, p) in row.iter_mut().zip(&pivot_row).skip(c).take(m + 1 - c) {
+                *x -= f * p;
+            }
+        }
+    }
+    let mut alpha = [0.0f64; WARM_HISTORY];
+    for c in (0..m).rev() {
+        let mut v = g[c][m];
+        for k in c + 1..m {
+            v -= g[c][k] * alpha[k];
+        }
+        alpha[c] = v / g[c][c];
+    }
+    if alpha[..m].iter().any(|a| !a.is_finite() || a.abs() > 10.0) {
+        return false;
+    }
+    // Share of the change the fit explains.
+    let mut res = delta;
+    for (a, col) in alpha[..m].iter().zip(&cols) {
+        for (r, c) in res.iter_mut().zip(col) {
+            *r -= a * c;
+        }
+    }
+    let rr: f64 = res.iter().map(|x| x * x).sum();
+    if rr >= dd {
+        return false;
+    }
+    out.clear();
+    out.extend_from_slice(&w.by_id);
+    for (a, (_, xi)) in alpha[..m].iter().zip(&w.older) {
+        for (o, (x, xk)) in out.iter_mut().zip(xi.iter().zip(&w.by_id)) {
+            *o += a * (x - xk);
+        }
+    }
+    true
+}
+
+fn dot_seq(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// The corrected gradient A⁻¹ (1/n0) Σ (P_j − P̂_i) r_ij w / |r_ij|² with

@@ -733,6 +733,63 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
     assert!(cold.fields[0].values.iter().any(|&v| v > 0.1 * scale));
 }
 
+/// The warm start of a repeated step extrapolated over its earlier passes
+/// (`fluid.ppe.extrapolate_warm_start`, on by default): the PPE solution is
+/// close to affine in the wall's motion, so from the third pass on the
+/// first sub-steps start nearer the answer and the PCG needs fewer
+/// iterations than from the last pass's solution. The answer is the same
+/// within the CG tolerance (1e-3 ρgH against a cold solve, as above).
+#[test]
+fn extrapolated_warm_start_saves_pcg_iterations() {
+    let stat = |r: &proto::AdvanceReply, name: &str| {
+        r.stats
+            .iter()
+            .find(|(k, _)| k == name)
+            .map(|(_, v)| *v)
+            .unwrap()
+    };
+    let run = |extrapolate: bool| {
+        let mut p = FluidParticipant::new();
+        let scene = format!("{FLEX}\n[fluid.ppe]\nextrapolate_warm_start = {extrapolate}\n");
+        let n = p
+            .configure(&Configure {
+                version: PROTOCOL_VERSION,
+                scene,
+                threads: 0,
+            })
+            .unwrap()
+            .mesh
+            .len();
+        p.write_checkpoint().unwrap();
+        for d in [-0.002, -0.0021, -0.00211] {
+            p.advance(&push_wall(n, d)).unwrap();
+            p.read_checkpoint().unwrap();
+        }
+        (p.advance(&push_wall(n, -0.002111)).unwrap(), n)
+    };
+    let ((on, n), (off, _)) = (run(true), run(false));
+    assert!(stat(&on, "ppe_extrapolated_steps") >= 1.0);
+    assert_eq!(stat(&off, "ppe_extrapolated_steps"), 0.0);
+    let (a, b) = (stat(&on, "ppe_iterations"), stat(&off, "ppe_iterations"));
+    assert!(
+        a < b,
+        "PCG iterations per step: extrapolated {a}, plain warm start {b}"
+    );
+    let (mut q, _) = flex_participant();
+    let cold = q.advance(&push_wall(n, -0.002111)).unwrap();
+    let scale = 1000.0 * 9.81 * 0.1;
+    let worst = on.fields[0]
+        .values
+        .iter()
+        .zip(&cold.fields[0].values)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-3 * scale,
+        "largest interface pressure difference {worst} Pa"
+    );
+}
+
 /// The reuse is keyed on the state, not on the step count: the same step
 /// from a state with one fluid particle moved by 0.3 l0 is searched again
 /// (and still warm-started), and its pressures match a fresh solver's from
