@@ -5,7 +5,10 @@
 //! Definitions (stated in the table): the impact time is the first output
 //! time at which the pressure probe exceeds 5 % of its run maximum, but at
 //! least 50 Pa and at most 500 Pa; the first peak is the largest pressure
-//! within 0.1 s after the impact.
+//! within 0.1 s after the impact. With a low-pass column (`filter_hz`) the
+//! filtered first peak is the largest filtered value in the same span: the
+//! raw peak of a spike depends on how often it is sampled (every 1e-4 s
+//! step or every 1e-3 s window), the filtered one much less.
 
 use crate::plots::{line_plot, run_probes, Csv, PlotError};
 use scene::ProbeKind;
@@ -19,6 +22,8 @@ pub struct RunFigures {
     pub pressure_probe: Option<String>,
     pub impact_time: Option<f64>,
     pub first_peak: Option<(f64, f64)>,
+    /// Largest value of `<probe>_filtered` in the first peak's span.
+    pub first_peak_filtered: Option<(f64, f64)>,
     pub max_deflection: Option<(String, f64, f64)>,
     pub max_von_mises: Option<(String, f64, f64)>,
     pub wall_time_s: Option<f64>,
@@ -59,6 +64,11 @@ pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
             if let Some((t0, peak)) = first_peak(&s) {
                 f.impact_time = Some(t0);
                 f.first_peak = Some(peak);
+                f.first_peak_filtered = csv.series(&format!("{p}_filtered")).and_then(|fs| {
+                    fs.into_iter()
+                        .filter(|x| x.0 >= t0 && x.0 <= t0 + 0.1 && x.1.is_finite())
+                        .max_by(|a, b| a.1.total_cmp(&b.1))
+                });
             }
         }
     }
@@ -108,6 +118,26 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
         peak(a),
         peak(b)
     );
+    if a.first_peak_filtered.is_some() || b.first_peak_filtered.is_some() {
+        let fpeak = |f: &RunFigures| {
+            f.first_peak_filtered
+                .map(|(t, v)| format!("{v:.0} Pa at {t:.3} s"))
+                .unwrap_or_else(|| "–".into())
+        };
+        let _ = writeln!(
+            s,
+            "| first peak, low-pass filtered | {} | {} | – |",
+            fpeak(a),
+            fpeak(b)
+        );
+        if let (Some(pa), Some(pb)) = (a.first_peak_filtered, b.first_peak_filtered) {
+            let _ = writeln!(
+                s,
+                "| B's filtered first peak relative to A's | | {:+.1} % | −21 % |",
+                (pb.1 / pa.1 - 1.0) * 100.0
+            );
+        }
+    }
     let peak_t = |f: &RunFigures| opt(f.first_peak.map(|p| p.0), |v| format!("{v:.3} s"));
     let _ = writeln!(
         s,
@@ -155,7 +185,7 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
     );
     let wt = |f: &RunFigures| opt(f.wall_time_s, |v| format!("{v:.1} s"));
     let _ = writeln!(s, "| wall time | {} | {} | – |", wt(a), wt(b));
-    s.push_str("\nImpact: first output time with p above 5 % of the run's maximum, clamped to [50, 500] Pa; first peak: the largest p within 0.1 s after it.\n");
+    s.push_str("\nImpact: first probe row with p above 5 % of the run's maximum, clamped to [50, 500] Pa; first peak: the largest p within 0.1 s after it (filtered: the largest low-pass value in the same span).\n");
     s
 }
 
@@ -172,7 +202,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
     };
     std::fs::create_dir_all(out).map_err(werr)?;
     std::fs::write(out.join("compare.md"), &md).map_err(werr)?;
-    let mut csv = String::from("run,impact_time_s,first_peak_t_s,first_peak_pa,max_deflection_m,max_deflection_probe,max_deflection_t_s\n");
+    let mut csv = String::from("run,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa,max_deflection_m,max_deflection_probe,max_deflection_t_s\n");
     for f in [&fa, &fb] {
         let (dn, dt, dv) = f
             .max_deflection
@@ -180,11 +210,13 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
             .unwrap_or_else(|| (String::new(), f64::NAN, f64::NAN));
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{}",
             f.label,
             f.impact_time.unwrap_or(f64::NAN),
             f.first_peak.map_or(f64::NAN, |p| p.0),
             f.first_peak.map_or(f64::NAN, |p| p.1),
+            f.first_peak_filtered.map_or(f64::NAN, |p| p.0),
+            f.first_peak_filtered.map_or(f64::NAN, |p| p.1),
             dv,
             dn,
             dt
@@ -230,5 +262,39 @@ mod tests {
         assert!(t0 > 0.6 && t0 < 0.63, "{t0}");
         assert!((tp - 0.63).abs() < 1.5e-3, "{tp}");
         assert!((p - 1e4).abs() < 1.0, "{p}");
+    }
+
+    /// The filtered first peak is the largest `P_filtered` in the raw first
+    /// peak's span [t0, t0 + 0.1 s], not a later larger one.
+    #[test]
+    fn filtered_first_peak_in_the_raw_peaks_span() {
+        let dir = std::env::temp_dir().join(format!("compare-filtered-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("scene.toml"),
+            "[[probe]]\nname = \"P\"\nkind = \"pressure\"\nposition = [0.0, 0.0, 0.0]\nfilter_hz = 100.0\n",
+        )
+        .unwrap();
+        let mut csv = String::from("t,P,P_filtered\n");
+        for i in 0..1000 {
+            let t = i as f64 * 1e-3;
+            let raw = if (630..633).contains(&i) { 2e4 } else { 0.0 };
+            let filt = if (630..640).contains(&i) {
+                8e3
+            } else if i > 900 {
+                5e4
+            } else {
+                0.0
+            };
+            csv.push_str(&format!("{t},{raw},{filt}\n"));
+        }
+        std::fs::write(dir.join("probes.csv"), csv).unwrap();
+        let f = figures(&dir).unwrap();
+        assert_eq!(f.first_peak.map(|p| p.1), Some(2e4));
+        let (t, v) = f.first_peak_filtered.unwrap();
+        assert_eq!(v, 8e3);
+        assert!((0.63..0.64).contains(&t), "{t}");
+        assert!(table(&f, &f).contains("first peak, low-pass filtered"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

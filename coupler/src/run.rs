@@ -497,7 +497,10 @@ fn window(
     let eps = 1e-9 * opts.output_interval;
     let next_out = (*k_out as f64 * opts.output_interval).min(opts.end_time);
     let next_probe = scene::next_probe_time(c.time(), opts.probe_interval, opts.end_time);
-    let dt = c.next_dt(next_out.min(next_probe) - c.time());
+    let dt = c.next_dt_per_step(
+        next_out.min(next_probe) - c.time(),
+        opts.probe_interval <= 0.0,
+    );
     let report = c.step(dt)?;
     out.window(&report)?;
     out.energy.update(c);

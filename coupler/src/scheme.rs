@@ -505,8 +505,18 @@ impl Coupling {
     }
 
     /// The next window's length, given the time left to the next output.
+    /// A run with one participant goes to the output time in one window.
     pub fn next_dt(&self, to_output: f64) -> f64 {
-        if !self.is_coupled() {
+        self.next_dt_per_step(to_output, false)
+    }
+
+    /// [`Coupling::next_dt`]; with `per_step`, a run with one participant
+    /// also takes the participant's own step as its window (probe rows at
+    /// every step, `run.probe_interval = 0`), split into equal windows up
+    /// to the output time as in a coupled run (there without the rounding
+    /// to whole structure steps).
+    pub fn next_dt_per_step(&self, to_output: f64, per_step: bool) -> f64 {
+        if !self.is_coupled() && !per_step {
             return to_output;
         }
         let mut dt = self.cfg.dt.unwrap_or(f64::INFINITY);
