@@ -29,7 +29,7 @@ pub struct RunFigures {
     pub wall_time_s: Option<f64>,
 }
 
-pub use scene::output::first_peak;
+pub use scene::output::{first_peak, peak_in_span};
 
 fn extreme_abs(csv: &Csv, names: &[String]) -> Option<(String, f64, f64)> {
     let mut best: Option<(String, f64, f64)> = None;
@@ -64,11 +64,9 @@ pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
             if let Some((t0, peak)) = first_peak(&s) {
                 f.impact_time = Some(t0);
                 f.first_peak = Some(peak);
-                f.first_peak_filtered = csv.series(&format!("{p}_filtered")).and_then(|fs| {
-                    fs.into_iter()
-                        .filter(|x| x.0 >= t0 && x.0 <= t0 + 0.1 && x.1.is_finite())
-                        .max_by(|a, b| a.1.total_cmp(&b.1))
-                });
+                f.first_peak_filtered = csv
+                    .series(&format!("{p}_filtered"))
+                    .and_then(|fs| peak_in_span(&fs, t0));
             }
         }
     }

@@ -1,7 +1,7 @@
 //! `fluid-node`: run a rigid fluid scene alone (`run`), or serve the solver
 //! to the coupler (`serve`, provided by the bus glue of the coupling issue).
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use fluid_node::participant::build;
 use fluid_node::{Fluid, Kind, StepStats};
@@ -199,15 +199,18 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
             k += 1;
             continue;
         }
-        let mut target = next_out.min(scene::next_probe_time(t, probe_interval, end));
-        if probe_interval <= 0.0 {
-            // One step, the one `advance_to(target)` would take first.
-            let dt = fluid.next_step_dt(target);
-            if dt < target - t {
-                target = t + dt;
+        let target = next_out.min(scene::next_probe_time(t, probe_interval, end));
+        // A row after every step: the steps `advance_to(next_out)` takes,
+        // one at a time.
+        let max_steps = if probe_interval <= 0.0 { 1 } else { u32::MAX };
+        match fluid.advance_steps(target, None, max_steps, |s| tot.add(s)) {
+            Ok(0) if target < next_out => {
+                // Nothing left to step to (a probe time within rounding of
+                // the current one): never write the same row again.
+                bail!(
+                    "no progress at t = {t} s towards {target} s (run.probe_interval = {probe_interval} s is too small)"
+                );
             }
-        }
-        match fluid.advance_to(target, None, |s| tot.add(s)) {
             Ok(_) => {
                 probe_row(&mut fluid, &mut writer)?;
                 if fluid.state().t < next_out - 1e-9 * sc.run.output_interval {

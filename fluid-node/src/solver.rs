@@ -1275,7 +1275,7 @@ impl Fluid {
         let sc = &mut self.scratch;
         let state = &mut self.state;
         if sc.repeat_from.is_some() {
-            keep_warm_start(sc, state, dt);
+            keep_warm_start(sc, state, dt, p.extrapolate_warm_start);
         }
         std::mem::swap(&mut state.pos, &mut sc.pos_new);
         std::mem::swap(&mut state.vel, &mut sc.vel_new);
@@ -1367,27 +1367,25 @@ impl Fluid {
     /// Advance to `t_end` with sub-steps of at most [`Self::dt_allowed`];
     /// the patch moves linearly from its current state to (`disp`, `vel`)
     /// at `t_end`. Returns the number of steps and the summed statistics.
-    /// The step [`Fluid::advance_to`]`(t_end)` takes next from the current
-    /// state: the allowed step, or what is left to `t_end` if that is
-    /// about as long, or half of what is left if the allowed step is over
-    /// half of it (no sliver step at the end).
-    pub fn next_step_dt(&self, t_end: f64) -> f64 {
-        let eps = 1e-9 * self.params.dt_max;
-        let remaining = t_end - self.state.t;
-        let dt = self.dt_allowed();
-        if dt >= remaining - eps {
-            remaining
-        } else if dt > 0.5 * remaining {
-            0.5 * remaining
-        } else {
-            dt
-        }
-    }
-
     pub fn advance_to(
         &mut self,
         t_end: f64,
         patch_end: Option<PatchFields<'_>>,
+        on_step: impl FnMut(&StepStats),
+    ) -> Result<u32, FluidError> {
+        self.advance_steps(t_end, patch_end, u32::MAX, on_step)
+    }
+
+    /// The first `max_steps` steps of [`Fluid::advance_to`]`(t_end)`, bit
+    /// for bit (`fluid-node run` with a probe row after every step): the
+    /// allowed step, or what is left to `t_end` if that is about as long,
+    /// or half of what is left if the allowed step is over half of it (no
+    /// sliver step at the end).
+    pub fn advance_steps(
+        &mut self,
+        t_end: f64,
+        patch_end: Option<PatchFields<'_>>,
+        max_steps: u32,
         mut on_step: impl FnMut(&StepStats),
     ) -> Result<u32, FluidError> {
         let t_start = self.state.t;
@@ -1396,9 +1394,14 @@ impl Fluid {
         let eps = 1e-9 * self.params.dt_max;
         let mut dbuf = d0.clone();
         let mut vbuf = v0.clone();
-        while t_end - self.state.t > eps {
+        while t_end - self.state.t > eps && steps < max_steps {
             let remaining = t_end - self.state.t;
-            let dt = self.next_step_dt(t_end);
+            let mut dt = self.dt_allowed();
+            if dt >= remaining - eps {
+                dt = remaining;
+            } else if dt > 0.5 * remaining {
+                dt = 0.5 * remaining;
+            }
             let last = dt == remaining;
             let pe = match patch_end {
                 Some((d1, v1)) => {
@@ -1505,13 +1508,18 @@ fn aggregate_rows(
 /// Keep this step's PPE solution (by particle id) as the warm start of the
 /// same step if it is repeated. At most [`WARM_STEPS`] steps are kept; the
 /// ones before the last restored state are dropped by `set_state`.
-fn keep_warm_start(sc: &mut Scratch, state: &FluidState, dt: f64) {
+fn keep_warm_start(sc: &mut Scratch, state: &FluidState, dt: f64, history: bool) {
     let n = state.pos.len();
     let key = (state.step, state.t.to_bits());
+    // The window's sub-step (counted from the restored state).
+    let sub = sc
+        .repeat_from
+        .map_or(u64::MAX, |r| state.step.saturating_sub(r));
+    let history = history && sub < WARM_HISTORY_STEPS as u64;
     let at = match sc.warm.iter().position(|w| (w.step, w.t_bits) == key) {
         Some(k) => {
             // A repeat: the previous pass becomes history (extrapolation).
-            if k < WARM_HISTORY_STEPS && sc.warm[k].by_id.len() == n {
+            if history && sc.warm[k].by_id.len() == n {
                 let spare = sc.warm_spare.pop().unwrap_or_default();
                 let w = &mut sc.warm[k];
                 let old = (
@@ -1538,7 +1546,9 @@ fn keep_warm_start(sc: &mut Scratch, state: &FluidState, dt: f64) {
         }
         None => return,
     };
-    sc.warm[at].input = patch_input(state, dt);
+    if history {
+        sc.warm[at].input = patch_input(state, dt);
+    }
     let w = &mut sc.warm[at].by_id;
     w.clear();
     w.resize(n, 0.0);
@@ -1594,12 +1604,22 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
         }
         g[i][m] = dot_seq(&cols[i], &delta);
     }
-    let trace: f64 = (0..m).map(|i| g[i][i]).sum();
-    if trace <= 0.0 {
-        return false;
+    // Scale the columns to unit length (the passes' changes shrink by orders
+    // of magnitude as the coupling converges), then solve with a tiny
+    // regularisation for nearly dependent columns.
+    let mut scale = [0.0f64; WARM_HISTORY];
+    for i in 0..m {
+        scale[i] = g[i][i].sqrt();
+        if !(scale[i] > 0.0 && scale[i].is_finite()) {
+            return false;
+        }
     }
-    for (i, row) in g.iter_mut().enumerate().take(m) {
-        row[i] += 1e-10 * trace;
+    for i in 0..m {
+        for j in 0..m {
+            g[i][j] /= scale[i] * scale[j];
+        }
+        g[i][m] /= scale[i];
+        g[i][i] += 1e-12;
     }
     // Gaussian elimination with partial pivoting.
     for c in 0..m {
@@ -1607,7 +1627,7 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
             .max_by(|&a, &b| g[a][c].abs().total_cmp(&g[b][c].abs()))
             .unwrap_or(c);
         g.swap(c, piv);
-        if g[c][c].abs() <= 1e-14 * trace {
+        if g[c][c].abs() <= 1e-14 {
             return false;
         }
         let pivot_row = g[c];
@@ -1625,6 +1645,9 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
             v -= g[c][k] * alpha[k];
         }
         alpha[c] = v / g[c][c];
+    }
+    for (a, sc) in alpha.iter_mut().zip(&scale).take(m) {
+        *a /= sc;
     }
     if alpha[..m].iter().any(|a| !a.is_finite() || a.abs() > 10.0) {
         return false;
@@ -1837,4 +1860,64 @@ fn escaped_face(
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// For a solution affine in the input, x = A u + c, three earlier passes
+    /// with independent inputs give the new pass's solution exactly (to
+    /// rounding), whatever order the elimination pivots them in.
+    #[test]
+    fn extrapolation_is_exact_for_an_affine_solution() {
+        let (nu, nx) = (5, 4);
+        let a: Vec<Vec<f64>> = (0..nx)
+            .map(|i| {
+                (0..nu)
+                    .map(|j| ((i * 7 + j * 3) % 5) as f64 - 2.0)
+                    .collect()
+            })
+            .collect();
+        let x_of = |u: &[f64]| -> Vec<f64> {
+            (0..nx)
+                .map(|i| 1.0 + (0..nu).map(|j| a[i][j] * u[j]).sum::<f64>())
+                .collect()
+        };
+        // The last pass and three earlier ones; the first difference is
+        // small so that partial pivoting has to swap rows.
+        let uk = vec![0.1, 0.2, 0.3, 0.4, 0.5];
+        let olds = [
+            vec![0.1001, 0.2, 0.3, 0.4, 0.5],
+            vec![0.1, 0.9, 0.3, -0.4, 0.5],
+            vec![-0.5, 0.2, 0.8, 0.4, 0.1],
+        ];
+        let w = WarmStart {
+            step: 0,
+            t_bits: 0,
+            by_id: x_of(&uk),
+            input: uk.clone(),
+            older: olds.iter().map(|u| (u.clone(), x_of(u))).collect(),
+        };
+        // A new input in the span of the differences.
+        let d: Vec<Vec<f64>> = olds
+            .iter()
+            .map(|u| u.iter().zip(&uk).map(|(p, q)| p - q).collect())
+            .collect();
+        let u: Vec<f64> = (0..nu)
+            .map(|j| uk[j] + 3.0 * d[0][j] - 0.5 * d[1][j] + 0.25 * d[2][j])
+            .collect();
+        let mut out = Vec::new();
+        assert!(extrapolate_warm_start(&w, &u, &mut out));
+        let want = x_of(&u);
+        for (o, e) in out.iter().zip(&want) {
+            assert!((o - e).abs() < 1e-9, "{out:?} against {want:?}");
+        }
+        // No history, or an unchanged input: the last pass's solution.
+        let bare = WarmStart {
+            older: Vec::new(),
+            ..w
+        };
+        assert!(!extrapolate_warm_start(&bare, &u, &mut out));
+    }
 }

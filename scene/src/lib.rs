@@ -27,9 +27,9 @@ pub struct RunSection {
     /// Interval between snapshots (and, unless `probe_interval` says
     /// otherwise, probe rows), s.
     pub output_interval: f64,
-    /// Interval between rows of `probes.csv`, s; 0 = every time step
-    /// (`fluid-node run`, `structure-node run`) or coupling window
-    /// (`coupler run`). Default: `output_interval`. Rows are also written
+    /// Interval between rows of `probes.csv`, s (0, or at least 1e-6 s);
+    /// 0 = every time step (`fluid-node run`, `structure-node solve`) or
+    /// coupling window (`coupler run`; a structure-only run: every output). Default: `output_interval`. Rows are also written
     /// at every snapshot time. A wall-pressure spike lasts a few ms: a
     /// coarser sampling picks an arbitrary point of it.
     #[serde(default)]
@@ -56,10 +56,10 @@ impl RunSection {
             ));
         }
         if let Some(p) = self.probe_interval {
-            if !(p.is_finite() && p >= 0.0) {
+            if !(p.is_finite() && (p == 0.0 || p >= 1e-6)) {
                 return Err(doc.invalid(
                     "run.probe_interval",
-                    "must be 0 (every step) or a positive number of seconds",
+                    "must be 0 (every step) or at least 1e-6 s",
                 ));
             }
         }

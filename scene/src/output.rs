@@ -205,11 +205,19 @@ pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
     }
     let thr = (0.05 * max).clamp(50.0, 500.0);
     let &(t0, _) = series.iter().find(|s| s.1 > thr)?;
-    let peak = series
+    Some((t0, peak_in_span(series, t0)?))
+}
+
+/// The first largest finite value of `series` within [t0, t0 + 0.1 s]
+/// (the span of [`first_peak`]).
+pub fn peak_in_span(series: &[(f64, f64)], t0: f64) -> Option<(f64, f64)> {
+    series
         .iter()
         .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
-        .fold((t0, f64::MIN), |a, s| if s.1 > a.1 { *s } else { a });
-    Some((t0, peak))
+        .fold(None, |a: Option<(f64, f64)>, s| match a {
+            Some(b) if b.1 >= s.1 => Some(b),
+            _ => Some(*s),
+        })
 }
 
 #[cfg(test)]

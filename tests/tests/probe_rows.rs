@@ -6,7 +6,7 @@ use std::time::Duration;
 use tests::{bin, csv, describe, run_with_limit, scene, scratch, summary};
 
 /// `fluid-node run` with `probe_interval = 0`: one row per time step plus
-/// the initial one, and the same final state as the default sampling.
+/// the initial one, the steps being those of the default run bit for bit.
 #[test]
 fn fluid_node_writes_a_row_per_step() {
     let every = scratch("probe-rows-fluid-every");
@@ -41,17 +41,15 @@ fn fluid_node_writes_a_row_per_step() {
     );
     let (_, coarse_rows) = csv(&coarse.join("probes.csv"));
     assert_eq!(coarse_rows.len(), 3, "t = 0, 0.01, 0.02");
-    // Times strictly increase and end at end_time in both.
+    // Times strictly increase; the rows at the output times are the
+    // default run's, bit for bit (the same steps).
     assert!(rows.windows(2).all(|w| w[1][0] > w[0][0]));
-    let (last, last_coarse) = (&rows[rows.len() - 1], &coarse_rows[2]);
-    assert!((last[0] - 0.02).abs() < 1e-12 && (last_coarse[0] - 0.02).abs() < 1e-12);
-    // The steps are the ones `advance_to` takes anyway (to rounding of
-    // t + dt), so the last rows agree closely.
-    for (a, b) in last.iter().zip(last_coarse).skip(1) {
-        assert!(
-            (a - b).abs() <= 1e-6 * b.abs().max(1.0),
-            "{last:?} vs {last_coarse:?}"
-        );
+    for c in &coarse_rows {
+        let r = rows
+            .iter()
+            .find(|r| r[0] == c[0])
+            .unwrap_or_else(|| panic!("no row at t = {}", c[0]));
+        assert_eq!(r, c);
     }
 }
 
