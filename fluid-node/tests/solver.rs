@@ -685,6 +685,25 @@ fn push_wall(n: usize, disp: f64) -> Advance {
     }
 }
 
+/// A diagnostic of an advance reply (`ppe_iterations`, ...).
+fn stat(r: &proto::AdvanceReply, name: &str) -> f64 {
+    r.stats
+        .iter()
+        .find(|(k, _)| k == name)
+        .map(|(_, v)| *v)
+        .unwrap()
+}
+
+/// Largest difference of the interface pressures of two replies, Pa.
+fn largest_pressure_difference(a: &proto::AdvanceReply, b: &proto::AdvanceReply) -> f64 {
+    a.fields[0]
+        .values
+        .iter()
+        .zip(&b.fields[0].values)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
 /// A window repeated from a checkpoint with a slightly different wall (an
 /// implicit coupling iteration) reuses the neighbour lists (the state at the
 /// start of each step is the same; the wall moves only in r*) and starts
@@ -694,13 +713,6 @@ fn push_wall(n: usize, disp: f64) -> Advance {
 /// above), and the repeat needs fewer PCG iterations per step.
 #[test]
 fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
-    let stat = |r: &proto::AdvanceReply, name: &str| {
-        r.stats
-            .iter()
-            .find(|(k, _)| k == name)
-            .map(|(_, v)| *v)
-            .unwrap()
-    };
     let (mut p, n) = flex_participant();
     p.write_checkpoint().unwrap();
     // Two iterates of the window (the first one records its solutions), then
@@ -720,12 +732,7 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
     let (w, c) = (stat(&warm, "ppe_iterations"), stat(&cold, "ppe_iterations"));
     assert!(w < c, "PCG iterations per step: warm {w}, cold {c}");
     let scale = 1000.0 * 9.81 * 0.1;
-    let worst = warm.fields[0]
-        .values
-        .iter()
-        .zip(&cold.fields[0].values)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max);
+    let worst = largest_pressure_difference(&warm, &cold);
     assert!(
         worst < 1e-3 * scale,
         "largest interface pressure difference {worst} Pa"
@@ -741,13 +748,6 @@ fn repeated_window_reuses_search_and_warm_starts_the_ppe() {
 /// within the CG tolerance (1e-3 ρgH against a cold solve, as above).
 #[test]
 fn extrapolated_warm_start_saves_pcg_iterations() {
-    let stat = |r: &proto::AdvanceReply, name: &str| {
-        r.stats
-            .iter()
-            .find(|(k, _)| k == name)
-            .map(|(_, v)| *v)
-            .unwrap()
-    };
     let run = |extrapolate: bool| {
         let mut p = FluidParticipant::new();
         let scene = format!("{FLEX}\n[fluid.ppe]\nextrapolate_warm_start = {extrapolate}\n");
@@ -778,12 +778,7 @@ fn extrapolated_warm_start_saves_pcg_iterations() {
     let (mut q, _) = flex_participant();
     let cold = q.advance(&push_wall(n, -0.002111)).unwrap();
     let scale = 1000.0 * 9.81 * 0.1;
-    let worst = on.fields[0]
-        .values
-        .iter()
-        .zip(&cold.fields[0].values)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max);
+    let worst = largest_pressure_difference(&on, &cold);
     assert!(
         worst < 1e-3 * scale,
         "largest interface pressure difference {worst} Pa"
