@@ -189,6 +189,7 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let mut k = 1u64;
     let mut status = "ok".to_string();
     let mut failure = None;
+    let mut stalled = None;
     loop {
         let t = fluid.state().t;
         if t >= end - 1e-12 {
@@ -207,9 +208,13 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
             Ok(0) if target < next_out => {
                 // Nothing left to step to (a probe time within rounding of
                 // the current one): never write the same row again.
-                bail!(
+                let msg = format!(
                     "no progress at t = {t} s towards {target} s (run.probe_interval = {probe_interval} s is too small)"
                 );
+                tracing::error!("{msg}");
+                status = format!("failed: {msg}");
+                stalled = Some(msg);
+                break;
             }
             Ok(_) => {
                 probe_row(&mut fluid, &mut writer)?;
@@ -269,6 +274,9 @@ fn run(scene_path: &Path, out: &Path, sets: &[String]) -> Result<()> {
         us_per_particle_step = format!("{us_pps:.3}"),
         "done: {status}"
     );
+    if let Some(msg) = stalled {
+        bail!(msg);
+    }
     match failure {
         Some(e) => Err(e.into()),
         None => Ok(()),
