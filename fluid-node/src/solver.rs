@@ -972,6 +972,7 @@ impl Fluid {
         let warm = match found {
             Some(w)
                 if p.extrapolate_warm_start
+                    && !w.older.is_empty()
                     && extrapolate_warm_start(w, &patch_input(s, dt), &mut sc.warm_x) =>
             {
                 st.warm_extrapolated = true;
@@ -1572,8 +1573,9 @@ fn patch_input(s: &FluidState, dt: f64) -> Vec<f64> {
 /// The PPE solution is close to affine in the patch input `u` between the
 /// passes of a repeated step. Fit u ≈ u_k + Σ αᵢ (uᵢ − u_k) over the earlier
 /// passes (least squares) and write x_k + Σ αᵢ (xᵢ − x_k) into `out`.
-/// False (use x_k) without history, for a fit that explains little of the
-/// change, or for large coefficients.
+/// False (use x_k) without history, for an unchanged input, for nearly
+/// dependent earlier inputs, for coefficients above 10, or for a fit that
+/// explains none of the change.
 fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool {
     let m = w.older.len();
     if m == 0 || w.input.len() != u.len() || u.is_empty() {
@@ -1587,7 +1589,7 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
     }
     let uk = &w.input;
     let delta: Vec<f64> = u.iter().zip(uk).map(|(a, b)| a - b).collect();
-    let dd: f64 = delta.iter().map(|x| x * x).sum();
+    let dd = dot_seq(&delta, &delta);
     if dd == 0.0 {
         return false;
     }
@@ -1659,7 +1661,7 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
             *r -= a * c;
         }
     }
-    let rr: f64 = res.iter().map(|x| x * x).sum();
+    let rr = dot_seq(&res, &res);
     if rr >= dd {
         return false;
     }
@@ -1673,6 +1675,8 @@ fn extrapolate_warm_start(w: &WarmStart, u: &[f64], out: &mut Vec<f64>) -> bool 
     true
 }
 
+/// Sequential dot product (`ppe::dot` splits long vectors into parallel
+/// blocks; these have a few thousand entries).
 fn dot_seq(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -1913,7 +1917,8 @@ mod tests {
         for (o, e) in out.iter().zip(&want) {
             assert!((o - e).abs() < 1e-9, "{out:?} against {want:?}");
         }
-        // No history, or an unchanged input: the last pass's solution.
+        // An unchanged input or no history: the last pass's solution.
+        assert!(!extrapolate_warm_start(&w, &uk, &mut out));
         let bare = WarmStart {
             older: Vec::new(),
             ..w
