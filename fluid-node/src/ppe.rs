@@ -30,6 +30,14 @@ pub struct Matrix {
     pub agg: Vec<u32>,
     /// Number of aggregates; ids are `0..n_agg`, each used by some row.
     pub n_agg: usize,
+    /// Counts the assemblies of this matrix. `changed_only`: it is the
+    /// matrix of assembly `generation − 1` with the same rows, except the
+    /// rows in `changed` (ascending). A deflated CG set up on that
+    /// assembly then rebuilds only what those rows touch, if the aggregates
+    /// are the same too.
+    pub generation: u64,
+    pub changed_only: bool,
+    pub changed: Vec<u32>,
 }
 
 const BLOCK: usize = 4096;
@@ -262,6 +270,14 @@ struct Deflation {
     /// Rows of each aggregate: `agg_rows[agg_start[I]..agg_start[I + 1]]`.
     agg_start: Vec<u32>,
     agg_rows: Vec<u32>,
+    /// The aggregates of the last successful setup (`valid`), and spare
+    /// parts a partial setup builds into.
+    agg_prev: Vec<u32>,
+    valid: bool,
+    generation: u64,
+    spare: Vec<AzPart>,
+    /// The last setup was partial (for tests and statistics).
+    pub partial: bool,
 }
 
 /// One matrix chunk's rows of AZ, built in parallel.
@@ -277,6 +293,14 @@ impl Deflation {
     /// caller then uses Jacobi alone).
     fn setup(&mut self, a: &Matrix) -> bool {
         let m = a.n_agg;
+        let partial = self.valid
+            && a.changed_only
+            && self.generation.wrapping_add(1) == a.generation
+            && self.m == m
+            && self.parts.len() == a.chunks.len()
+            && self.agg_prev == a.agg;
+        self.valid = false;
+        self.partial = partial;
         self.m = m;
         if m == 0 || a.agg.len() != a.n || a.agg.iter().any(|&g| g as usize >= m) {
             return false;
@@ -284,50 +308,98 @@ impl Deflation {
         let agg = &a.agg;
         // AZ_iJ = Σ_{j ∈ J} A_ij, per chunk in parallel (a stamp per
         // aggregate finds a row's entry in O(1)), then concatenated.
-        self.parts.resize_with(a.chunks.len(), AzPart::default);
         // Stamps are row indices, unique within a solve, so a worker's
         // stamp array is shared by all the chunks it builds.
-        self.parts
-            .par_iter_mut()
-            .zip(a.chunks.par_iter())
-            .for_each_init(
-                || (vec![u32::MAX; m], vec![0u32; m]),
-                |(stamp, slot), (part, c)| {
-                    let rows = c.start.len().saturating_sub(1);
-                    let mut len = std::mem::take(&mut part.len);
-                    let mut col = std::mem::take(&mut part.col);
-                    let mut val = std::mem::take(&mut part.val);
-                    len.clear();
-                    col.clear();
-                    val.clear();
-                    for k in 0..rows {
-                        let r = c.row0 + k;
-                        let base = col.len();
-                        let ia = agg[r];
-                        stamp[ia as usize] = r as u32;
-                        slot[ia as usize] = base as u32;
-                        col.push(ia);
-                        val.push(a.diag[r]);
-                        let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
-                        for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
-                            let ja = agg[j as usize];
-                            let jj = ja as usize;
-                            if stamp[jj] == r as u32 {
-                                val[slot[jj] as usize] += v as f64;
-                            } else {
-                                stamp[jj] = r as u32;
-                                slot[jj] = col.len() as u32;
-                                col.push(ja);
-                                val.push(v as f64);
-                            }
+        let az_row = |stamp: &mut [u32],
+                      slot: &mut [u32],
+                      c: &ChunkCsr,
+                      k: usize,
+                      col: &mut Vec<u32>,
+                      val: &mut Vec<f64>|
+         -> u32 {
+            let r = c.row0 + k;
+            let base = col.len();
+            let ia = agg[r];
+            stamp[ia as usize] = r as u32;
+            slot[ia as usize] = base as u32;
+            col.push(ia);
+            val.push(a.diag[r]);
+            let (s, e) = (c.start[k] as usize, c.start[k + 1] as usize);
+            for (&j, &v) in c.col[s..e].iter().zip(&c.val[s..e]) {
+                let ja = agg[j as usize];
+                let jj = ja as usize;
+                if stamp[jj] == r as u32 {
+                    val[slot[jj] as usize] += v as f64;
+                } else {
+                    stamp[jj] = r as u32;
+                    slot[jj] = col.len() as u32;
+                    col.push(ja);
+                    val.push(v as f64);
+                }
+            }
+            (col.len() - base) as u32
+        };
+        if partial {
+            // Only the chunks with changed rows: their other rows are
+            // copied from the previous setup, in row order (bit for bit a
+            // full setup's parts).
+            let changed = &a.changed;
+            self.spare.resize_with(a.chunks.len(), AzPart::default);
+            self.parts
+                .par_iter_mut()
+                .zip(self.spare.par_iter_mut())
+                .zip(a.chunks.par_iter())
+                .for_each_init(
+                    || (vec![u32::MAX; m], vec![0u32; m]),
+                    |(stamp, slot), ((part, sp), c)| {
+                        let rows = c.start.len().saturating_sub(1);
+                        let (r0, r1) = (c.row0, c.row0 + rows);
+                        let lo = changed.partition_point(|&r| (r as usize) < r0);
+                        let hi = changed.partition_point(|&r| (r as usize) < r1);
+                        if lo == hi {
+                            return;
                         }
-                        len.push((col.len() - base) as u32);
-                    }
-                    part.len = len;
-                    part.col = col;
-                    part.val = val;
-                },
-            );
+                        sp.len.clear();
+                        sp.col.clear();
+                        sp.val.clear();
+                        debug_assert_eq!(part.len.len(), rows);
+                        let mut next = lo;
+                        let mut at = 0usize;
+                        for k in 0..rows {
+                            let l = part.len[k] as usize;
+                            if next < hi && changed[next] as usize == r0 + k {
+                                next += 1;
+                                let l = az_row(stamp, slot, c, k, &mut sp.col, &mut sp.val);
+                                sp.len.push(l);
+                            } else {
+                                sp.col.extend_from_slice(&part.col[at..at + l]);
+                                sp.val.extend_from_slice(&part.val[at..at + l]);
+                                sp.len.push(l as u32);
+                            }
+                            at += l;
+                        }
+                        std::mem::swap(part, sp);
+                    },
+                );
+        } else {
+            self.parts.resize_with(a.chunks.len(), AzPart::default);
+            self.parts
+                .par_iter_mut()
+                .zip(a.chunks.par_iter())
+                .for_each_init(
+                    || (vec![u32::MAX; m], vec![0u32; m]),
+                    |(stamp, slot), (part, c)| {
+                        let rows = c.start.len().saturating_sub(1);
+                        part.len.clear();
+                        part.col.clear();
+                        part.val.clear();
+                        for k in 0..rows {
+                            let l = az_row(stamp, slot, c, k, &mut part.col, &mut part.val);
+                            part.len.push(l);
+                        }
+                    },
+                );
+        }
         self.az_start.clear();
         self.az_col.clear();
         self.az_val.clear();
@@ -341,18 +413,19 @@ impl Deflation {
             self.az_col.extend_from_slice(&part.col);
             self.az_val.extend_from_slice(&part.val);
         }
-        // Rows of each aggregate (counting sort), then E_IJ = Σ_{i ∈ I}
-        // AZ_iJ row by row of E in parallel (lower band).
-        self.agg_start.clear();
-        self.agg_start.resize(m + 1, 0);
-        for &g in agg {
-            self.agg_start[g as usize + 1] += 1;
-        }
-        for g in 0..m {
-            self.agg_start[g + 1] += self.agg_start[g];
-        }
-        self.agg_rows.resize(a.n, 0);
-        {
+        // Rows of each aggregate (counting sort; the same aggregates give
+        // the same lists), then E_IJ = Σ_{i ∈ I} AZ_iJ row by row of E in
+        // parallel (lower band).
+        if !partial {
+            self.agg_start.clear();
+            self.agg_start.resize(m + 1, 0);
+            for &g in agg {
+                self.agg_start[g as usize + 1] += 1;
+            }
+            for g in 0..m {
+                self.agg_start[g + 1] += self.agg_start[g];
+            }
+            self.agg_rows.resize(a.n, 0);
             let mut next = self.agg_start.clone();
             for (i, &g) in agg.iter().enumerate() {
                 self.agg_rows[next[g as usize] as usize] = i as u32;
@@ -375,17 +448,32 @@ impl Deflation {
             })
             .max()
             .unwrap_or(0);
+        // E and its factor change from the first aggregate holding a
+        // changed row on (band Cholesky: row I reads only rows ≤ I).
+        let from = if partial && bw == self.bw && self.band.len() == m * (bw + 1) {
+            a.changed
+                .iter()
+                .map(|&r| agg[r as usize] as usize)
+                .min()
+                .unwrap_or(m)
+        } else {
+            0
+        };
         self.bw = bw;
         let w = bw + 1;
-        self.band.clear();
-        self.band.resize(m * w, 0.0);
+        if from == 0 {
+            self.band.clear();
+            self.band.resize(m * w, 0.0);
+        }
         {
             let (rows_of, rs) = (&self.agg_rows, &self.agg_start);
             let vl = &self.az_val;
-            self.band
+            self.band[from * w..]
                 .par_chunks_mut(w)
                 .enumerate()
-                .for_each(|(ia, brow)| {
+                .for_each(|(k, brow)| {
+                    let ia = from + k;
+                    brow.iter_mut().for_each(|v| *v = 0.0);
                     let rows = &rows_of[rs[ia] as usize..rs[ia + 1] as usize];
                     for &i in rows {
                         let (s, e) = (st[i as usize] as usize, st[i as usize + 1] as usize);
@@ -399,7 +487,7 @@ impl Deflation {
                 });
         }
         // In-place band Cholesky, L[i][j] at i w + (j + bw − i).
-        for i in 0..m {
+        for i in from..m {
             let j0 = i.saturating_sub(bw);
             for j in j0..=i {
                 let k0 = j0.max(j.saturating_sub(bw));
@@ -423,6 +511,9 @@ impl Deflation {
         }
         self.g.resize(m, 0.0);
         self.c.resize(m, 0.0);
+        self.agg_prev.clone_from(agg);
+        self.generation = a.generation;
+        self.valid = true;
         true
     }
 
@@ -490,6 +581,14 @@ pub struct CgWork {
     /// Per block: IC(0) factor usable (else Jacobi on the block).
     ic_ok: Vec<bool>,
     defl: Deflation,
+}
+
+impl CgWork {
+    /// The last deflated solve's coarse space was set up only where its
+    /// matrix had changed (see [`Matrix::changed_only`]).
+    pub fn partial_setup(&self) -> bool {
+        self.defl.partial
+    }
 }
 
 /// Outcome of a solve.
@@ -945,6 +1044,117 @@ mod tests {
             rj
         );
         assert_eq!(xp, xj);
+    }
+
+    /// A matrix that differs from the previous solve's in a few rows
+    /// (`changed_only`) gets a partial deflation setup: the chunks and the
+    /// rows of E from the first changed aggregate on. The answer, the
+    /// iteration count and the coarse factor are bit for bit those of a
+    /// full setup, for a change among the last aggregates and one in the
+    /// first.
+    #[test]
+    fn partial_deflation_setup_matches_a_full_one_bit_for_bit() {
+        let (nx, ny) = (24, 40);
+        let n = nx * ny;
+        // Stiffen the link between rows i and i + 1 (both rows change).
+        let stiffen = |a: &Matrix, i: usize| -> Matrix {
+            let mut a = a.clone();
+            for (r, c) in [(i, i + 1), (i + 1, i)] {
+                for ch in &mut a.chunks {
+                    let rows = ch.start.len() - 1;
+                    if r < ch.row0 || r >= ch.row0 + rows {
+                        continue;
+                    }
+                    let k = r - ch.row0;
+                    for e in ch.start[k] as usize..ch.start[k + 1] as usize {
+                        if ch.col[e] as usize == c {
+                            ch.val[e] = -1.5;
+                        }
+                    }
+                }
+                a.diag[r] += 0.5;
+            }
+            a.generation += 1;
+            a.changed_only = true;
+            a.changed = vec![i as u32, i as u32 + 1];
+            a
+        };
+        let b: Vec<f64> = (0..n).map(|i| ((i % 7) as f64 - 3.0) * 0.1 + 1.0).collect();
+        for at in [n - 2 * nx + 3, 5] {
+            let mut a = lap2d(nx, ny, 4);
+            a.generation = 1;
+            let mut w = CgWork::default();
+            let mut x = vec![0.0; n];
+            pcg(
+                &a,
+                &b,
+                &mut x,
+                1e-10,
+                2000,
+                Preconditioner::Deflated,
+                &mut w,
+            );
+            assert!(!w.defl.partial);
+            let a2 = stiffen(&a, at);
+            let mut x2 = x.clone();
+            let r2 = pcg(
+                &a2,
+                &b,
+                &mut x2,
+                1e-10,
+                2000,
+                Preconditioner::Deflated,
+                &mut w,
+            );
+            assert!(w.defl.partial, "row {at}: the setup was not partial");
+            let mut full = a2.clone();
+            full.changed_only = false;
+            let mut wf = CgWork::default();
+            let mut xf = x.clone();
+            let rf = pcg(
+                &full,
+                &b,
+                &mut xf,
+                1e-10,
+                2000,
+                Preconditioner::Deflated,
+                &mut wf,
+            );
+            assert!(!wf.defl.partial);
+            assert_eq!(r2, rf, "row {at}");
+            assert!(r2.converged && r2.iterations > 0);
+            assert_eq!(x2, xf, "row {at}: answers differ");
+            assert_eq!(w.defl.band, wf.defl.band, "row {at}: E factors differ");
+            assert_eq!(w.defl.az_val, wf.defl.az_val);
+            // The change did change the answer.
+            assert!(x2 != x);
+        }
+        // Not the next generation (an assembly the CG did not see): full.
+        let mut a = lap2d(nx, ny, 4);
+        a.generation = 1;
+        let mut w = CgWork::default();
+        let mut x = vec![0.0; n];
+        pcg(
+            &a,
+            &b,
+            &mut x,
+            1e-10,
+            2000,
+            Preconditioner::Deflated,
+            &mut w,
+        );
+        let mut a3 = stiffen(&a, 5);
+        a3.generation += 1;
+        pcg(
+            &a3,
+            &b,
+            &mut x,
+            1e-10,
+            2000,
+            Preconditioner::Deflated,
+            &mut w,
+        );
+        assert!(!w.defl.partial);
     }
 
     fn lap1d_one_chunk(n: usize) -> Matrix {

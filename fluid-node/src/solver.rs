@@ -166,6 +166,11 @@ pub struct StepStats {
     /// V*, r* and the surface stage were recomputed only next to the wall
     /// patch (`Params::incremental_repeats`).
     pub incremental: bool,
+    /// ... and so were the PPE matrix's rows of those particles (no
+    /// surface flag changed), the other rows kept from the previous pass.
+    pub incremental_matrix: bool,
+    /// ... and the deflated CG's coarse space set up only where it changed.
+    pub ppe_partial_setup: bool,
 }
 
 impl StepStats {
@@ -232,6 +237,10 @@ struct Scratch {
     stage_patch: Vec<u32>,
     stage_dirty: Vec<u32>,
     stage_range: Vec<(u32, u32)>,
+    /// `mat` holds the matrix of a pass of the first step (the one whose
+    /// stage is kept), and the spare chunks a repeat rebuilds rows into.
+    mat_keep: bool,
+    mat_spare: Vec<ChunkCsr>,
     /// The first step's lists while later sub-steps use `nbrs`, and whether
     /// `nbrs` holds the first step's lists right now.
     first_nbrs: Neighbors,
@@ -882,6 +891,9 @@ impl Fluid {
             (is_surf as u8, src_div * div - src_n * (nd - n0))
         };
         let (dirty, range) = (&sc.stage_dirty, &sc.stage_range);
+        // A repeat in which a recomputed particle changes its surface flag
+        // changes the PPE's rows: its matrix is then assembled in full.
+        let flag_changed = std::sync::atomic::AtomicBool::new(false);
         sc.surface
             .par_chunks_mut(CHUNK)
             .zip(sc.rhs.par_chunks_mut(CHUNK))
@@ -898,7 +910,11 @@ impl Fluid {
                 }
                 let mut one = |k: usize| {
                     let (a, b) = (list.start[k] as usize, list.start[k + 1] as usize);
-                    (surf[k], rhs[k]) = stage(c * CHUNK + k, &mut wp[a..b]);
+                    let (flag, r) = stage(c * CHUNK + k, &mut wp[a..b]);
+                    if incremental && flag != surf[k] {
+                        flag_changed.store(true, std::sync::atomic::Ordering::Relaxed);
+                    }
+                    (surf[k], rhs[k]) = (flag, r);
                 };
                 if incremental {
                     let (lo, hi) = range[c];
@@ -998,76 +1014,174 @@ impl Fluid {
                     .unwrap_or(rows);
                 row0s.push(r0 as usize);
             }
-            let diag_parts: Vec<Vec<(f64, f64, f64)>> = mat
-                .chunks
-                .par_iter_mut()
-                .enumerate()
-                .map(|(c, ch)| {
-                    let i0 = c * CHUNK;
-                    let i1 = (i0 + CHUNK).min(n);
-                    ch.row0 = row0s[c];
-                    ch.start.clear();
-                    ch.col.clear();
-                    ch.val.clear();
-                    ch.start.push(0);
-                    let mut dg = Vec::new();
-                    for i in i0..i1 {
-                        if row_of[i] == NONE {
-                            continue;
+            let dirty = &sc.stage_dirty;
+            let range = &sc.stage_range;
+            let kind = &s.kind;
+            // Row i's off-diagonal entries pushed onto `ch`; its diagonal.
+            // An identity row (P = 0) for a surface particle with a row
+            // (`compact_rows = false`).
+            let build = |i: usize, ch: &mut ChunkCsr| -> f64 {
+                if surface[i] != 0 {
+                    return 1.0;
+                }
+                let pi = pstar[i];
+                let mut diag = 0.0;
+                let wrow = nbrs.pair_slice(wpair, i);
+                for (&wn, &j) in wrow.iter().zip(nbrs.of(i)) {
+                    let ju = j as usize;
+                    if kind[ju] == Kind::Dummy {
+                        continue;
+                    }
+                    let w = if same_re {
+                        wn
+                    } else {
+                        let d = sub(&pstar[ju], &pi);
+                        w2(dot3(&d, &d), re_l, re_l2).0
+                    };
+                    if w > 0.0 {
+                        // The diagonal sums the same rounded values as the
+                        // off-diagonal entries, so rows keep zero sums
+                        // (plus their Dirichlet part).
+                        let a = (c_lap * w) as f32;
+                        diag += a as f64;
+                        if surface[ju] == 0 {
+                            ch.col.push(row_of[ju]);
+                            ch.val.push(-a);
                         }
-                        if surface[i] != 0 {
-                            // Not compacted (`compact_rows = false`): an
-                            // identity row with P = 0.
-                            ch.start.push(ch.col.len() as u32);
-                            dg.push((1.0, 0.0, 0.0));
-                            continue;
+                    }
+                }
+                diag
+            };
+            // Row i's right-hand side and initial guess.
+            let b_x = |i: usize| -> (f64, f64) {
+                if surface[i] != 0 {
+                    return (0.0, 0.0);
+                }
+                let x0 = match warm {
+                    Some(w) => w[s.id[i] as usize],
+                    None => s.pressure[i],
+                };
+                (-rhs[i], x0)
+            };
+            // A repeat whose recomputed particles kept their surface flags
+            // has the previous pass's rows: only the rows of the particles
+            // next to the patch (`stage_dirty`) change. Their entries are
+            // rebuilt, the others copied, each chunk in row order, so the
+            // matrix is bit for bit the one of a full assembly.
+            let incremental_matrix = incremental
+                && sc.mat_keep
+                && !flag_changed.load(std::sync::atomic::Ordering::Relaxed)
+                && mat.chunks.len() == nchunks
+                && range.len() == nchunks;
+            st.incremental_matrix = incremental_matrix;
+            mat.generation = mat.generation.wrapping_add(1);
+            mat.changed.clear();
+            mat.changed_only = incremental_matrix;
+            if incremental_matrix {
+                sc.mat_spare.resize_with(nchunks, ChunkCsr::default);
+                let len_of = |c: usize| row0s.get(c + 1).copied().unwrap_or(nrows) - row0s[c];
+                let mut dg: Vec<&mut [f64]> = Vec::with_capacity(nchunks);
+                let mut bs: Vec<&mut [f64]> = Vec::with_capacity(nchunks);
+                let mut xs: Vec<&mut [f64]> = Vec::with_capacity(nchunks);
+                let (mut d_rest, mut b_rest, mut x_rest) =
+                    (&mut mat.diag[..], &mut sc.b[..], &mut sc.x[..]);
+                for c in 0..nchunks {
+                    let l = len_of(c);
+                    let (d1, d2) = d_rest.split_at_mut(l);
+                    let (b1, b2) = b_rest.split_at_mut(l);
+                    let (x1, x2) = x_rest.split_at_mut(l);
+                    dg.push(d1);
+                    bs.push(b1);
+                    xs.push(x1);
+                    (d_rest, b_rest, x_rest) = (d2, b2, x2);
+                }
+                mat.chunks
+                    .par_iter_mut()
+                    .zip(sc.mat_spare.par_iter_mut())
+                    .zip(dg.into_par_iter().zip(bs).zip(xs))
+                    .enumerate()
+                    .for_each(|(c, ((ch, sp), ((dg, bs), xs)))| {
+                        let (lo, hi) = range[c];
+                        let dirty = &dirty[lo as usize..hi as usize];
+                        let rebuild = !dirty.is_empty();
+                        if rebuild {
+                            sp.row0 = row0s[c];
+                            sp.start.clear();
+                            sp.col.clear();
+                            sp.val.clear();
+                            sp.start.push(0);
                         }
-                        let pi = pstar[i];
-                        let mut diag = 0.0;
-                        let wrow = nbrs.pair_slice(wpair, i);
-                        for (&wn, &j) in wrow.iter().zip(nbrs.of(i)) {
-                            let ju = j as usize;
-                            if s.kind[ju] == Kind::Dummy {
+                        let (i0, i1) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+                        let (mut k, mut dk) = (0usize, 0usize);
+                        for (i, &r) in row_of.iter().enumerate().take(i1).skip(i0) {
+                            let is_dirty = dk < dirty.len() && dirty[dk] as usize == i;
+                            if is_dirty {
+                                dk += 1;
+                            }
+                            if r == NONE {
                                 continue;
                             }
-                            let w = if same_re {
-                                wn
-                            } else {
-                                let d = sub(&pstar[ju], &pi);
-                                w2(dot3(&d, &d), re_l, re_l2).0
-                            };
-                            if w > 0.0 {
-                                // The diagonal sums the same rounded values
-                                // as the off-diagonal entries, so rows keep
-                                // zero sums (plus their Dirichlet part).
-                                let a = (c_lap * w) as f32;
-                                diag += a as f64;
-                                if surface[ju] == 0 {
-                                    ch.col.push(row_of[ju]);
-                                    ch.val.push(-a);
+                            if rebuild {
+                                if is_dirty {
+                                    dg[k] = build(i, sp);
+                                } else {
+                                    let (a, b) = (ch.start[k] as usize, ch.start[k + 1] as usize);
+                                    sp.col.extend_from_slice(&ch.col[a..b]);
+                                    sp.val.extend_from_slice(&ch.val[a..b]);
                                 }
+                                sp.start.push(sp.col.len() as u32);
                             }
+                            (bs[k], xs[k]) = b_x(i);
+                            k += 1;
                         }
-                        ch.start.push(ch.col.len() as u32);
-                        let x0 = match warm {
-                            Some(w) => w[s.id[i] as usize],
-                            None => s.pressure[i],
-                        };
-                        dg.push((diag, -rhs[i], x0));
+                        if rebuild {
+                            std::mem::swap(ch, sp);
+                        }
+                    });
+                mat.changed.extend(
+                    dirty
+                        .iter()
+                        .map(|&i| row_of[i as usize])
+                        .filter(|&r| r != NONE),
+                );
+            } else {
+                let diag_parts: Vec<Vec<(f64, f64, f64)>> = mat
+                    .chunks
+                    .par_iter_mut()
+                    .enumerate()
+                    .map(|(c, ch)| {
+                        let i0 = c * CHUNK;
+                        let i1 = (i0 + CHUNK).min(n);
+                        ch.row0 = row0s[c];
+                        ch.start.clear();
+                        ch.col.clear();
+                        ch.val.clear();
+                        ch.start.push(0);
+                        let mut dg = Vec::new();
+                        for (i, &r) in row_of.iter().enumerate().take(i1).skip(i0) {
+                            if r == NONE {
+                                continue;
+                            }
+                            let d = build(i, ch);
+                            ch.start.push(ch.col.len() as u32);
+                            let (b, x) = b_x(i);
+                            dg.push((d, b, x));
+                        }
+                        dg
+                    })
+                    .collect();
+                let mut r = 0;
+                for part in diag_parts {
+                    for (d, b, x) in part {
+                        mat.diag[r] = d;
+                        sc.b[r] = b;
+                        sc.x[r] = x;
+                        r += 1;
                     }
-                    dg
-                })
-                .collect();
-            let mut r = 0;
-            for part in diag_parts {
-                for (d, b, x) in part {
-                    mat.diag[r] = d;
-                    sc.b[r] = b;
-                    sc.x[r] = x;
-                    r += 1;
                 }
             }
         }
+        sc.mat_keep = p.incremental_repeats && first;
         mat.agg.clear();
         mat.n_agg = 0;
         if p.preconditioner == Preconditioner::Deflated {
@@ -1099,6 +1213,9 @@ impl Fluid {
         st.ppe_residual = res.relative_residual;
         st.ppe_converged = res.converged;
         st.ppe_deflation_fallback = res.deflation_fallback;
+        st.ppe_partial_setup = p.preconditioner == Preconditioner::Deflated
+            && !res.deflation_fallback
+            && sc.cg.partial_setup();
         st.time_solve = t3.elapsed().as_secs_f64();
         let t4 = Instant::now();
 

@@ -868,7 +868,9 @@ fn load_state_drops_the_warm_starts() {
 /// A step repeated from the same state with the wall patch elsewhere (the
 /// coupling's iterates) recomputes V*, r* and the surface stage only next
 /// to the patch (`Params::incremental_repeats`). The new state after every
-/// pass is bit for bit the one of a full recomputation, here over five
+/// pass is bit for bit the one of a full recomputation (so are the PPE
+/// matrix, rebuilt in the rows next to the patch, and the deflated CG's
+/// coarse space, rebuilt where those rows reach), here over five
 /// iterates of one step with the wall moving in and out, and with two
 /// pairs of fluid particles that the collision before the PPE separates.
 #[test]
@@ -900,9 +902,19 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         f.set_state(s).unwrap();
         let ck = f.state().clone();
         let mut out = Vec::new();
-        for (k, d) in [0.0, -1e-4, -2.5e-4, -2.4e-4, -2.4e-4 - 1e-7]
-            .into_iter()
-            .enumerate()
+        // The last two move the wall out by 0.3 l0, which changes surface
+        // flags next to it (a full assembly), then by 1e-7 m more.
+        for (k, d) in [
+            0.0,
+            -1e-4,
+            -2.5e-4,
+            -2.4e-4,
+            -2.4e-4 - 1e-7,
+            -3e-3,
+            -3e-3 - 1e-7,
+        ]
+        .into_iter()
+        .enumerate()
         {
             if k > 0 {
                 f.set_state(ck.clone()).unwrap();
@@ -920,6 +932,7 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
                 bits(&s.pos),
                 bits(&s.vel),
                 s.pressure.iter().map(|p| p.to_bits()).collect::<Vec<_>>(),
+                (st.incremental_matrix, st.ppe_partial_setup),
             ));
         }
         Ok::<_, FluidError>(out)
@@ -931,8 +944,19 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         assert!(c[0].1 != b[0].1, "the test pairs did not collide");
     }
     let used: Vec<bool> = a.iter().map(|x| x.0).collect();
-    assert_eq!(used, [false, true, true, true, true]);
-    assert!(b.iter().all(|x| !x.0));
+    assert_eq!(used, [false, true, true, true, true, true, true]);
+    assert!(b.iter().all(|x| !x.0 && !x.4 .0 && !x.4 .1));
+    // The PPE matrix's rows next to the patch only, and the deflation's
+    // coarse space only where they changed, in the repeats (unless a
+    // surface flag changed, which takes a full assembly).
+    let matrix: Vec<(bool, bool)> = a.iter().map(|x| x.4).collect();
+    assert_eq!(matrix[0], (false, false));
+    assert!(
+        matrix[1..5].iter().all(|m| *m == (true, true)),
+        "{matrix:?}"
+    );
+    assert_eq!(matrix[5], (false, false), "{matrix:?}");
+    assert_eq!(matrix[6], (true, true), "{matrix:?}");
     for (k, (x, y)) in a.iter().zip(&b).enumerate() {
         assert!(x.1 == y.1, "pass {k}: positions differ");
         assert!(x.2 == y.2, "pass {k}: velocities differ");
