@@ -695,6 +695,7 @@ pub fn pcg(
 ) -> CgResult {
     let n = a.n;
     let bnorm = dot(b, b).sqrt();
+    w.defl.partial = false;
     if n == 0 || bnorm == 0.0 {
         x.iter_mut().for_each(|v| *v = 0.0);
         return CgResult {
@@ -1051,7 +1052,7 @@ mod tests {
     /// rows of E from the first changed aggregate on. The answer, the
     /// iteration count and the coarse factor are bit for bit those of a
     /// full setup, for a change among the last aggregates and one in the
-    /// first.
+    /// first, and for two changed rows in two chunks.
     #[test]
     fn partial_deflation_setup_matches_a_full_one_bit_for_bit() {
         let (nx, ny) = (24, 40);
@@ -1080,7 +1081,8 @@ mod tests {
             a
         };
         let b: Vec<f64> = (0..n).map(|i| ((i % 7) as f64 - 3.0) * 0.1 + 1.0).collect();
-        for at in [n - 2 * nx + 3, 5] {
+        // Rows 63 and 64 lie in two chunks (64 rows each).
+        for at in [n - 2 * nx + 3, 5, 63] {
             let mut a = lap2d(nx, ny, 4);
             a.generation = 1;
             let mut w = CgWork::default();

@@ -73,7 +73,7 @@ impl FluidState {
 pub type PatchFields<'a> = (&'a [[f64; 3]], &'a [[f64; 3]]);
 
 /// Derived parameters.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Params {
     pub dim: usize,
     pub l0: f64,
@@ -169,7 +169,9 @@ pub struct StepStats {
     /// ... and so were the PPE matrix's rows of those particles (no
     /// surface flag changed), the other rows kept from the previous pass.
     pub incremental_matrix: bool,
-    /// ... and the deflated CG's coarse space set up only where it changed.
+    /// ... and the deflated CG's coarse space set up only where it changed
+    /// (the AZ rows of the changed rows; E and its factor from the first
+    /// aggregate they touch, or in full after a change of band width).
     pub ppe_partial_setup: bool,
 }
 
@@ -233,6 +235,9 @@ struct Scratch {
     /// stage), `stage_range[c]` being chunk c's part of `stage_dirty`.
     stage_keep: bool,
     stage_dt: u64,
+    /// The parameters of that pass (they are public: a change between two
+    /// passes, e.g. of a radius or of `compact_rows`, takes a full pass).
+    stage_params: Option<Params>,
     stage_vel: Vec<[f64; 3]>,
     stage_patch: Vec<u32>,
     stage_dirty: Vec<u32>,
@@ -734,6 +739,7 @@ impl Fluid {
             && same
             && sc.stage_keep
             && sc.stage_dt == dt.to_bits()
+            && sc.stage_params.as_ref() == Some(&p)
             && sc.vstar.len() == n
             && sc.stage_vel.len() == n
             && sc.stage_vel.par_iter().zip(s.vel.par_iter()).all(|(a, b)| {
@@ -950,6 +956,7 @@ impl Fluid {
             }
             sc.stage_vel.clone_from(&s.vel);
             sc.stage_dt = dt.to_bits();
+            sc.stage_params = Some(p.clone());
         }
         sc.stage_keep = p.incremental_repeats && first;
         st.time_explicit = t1.elapsed().as_secs_f64();

@@ -870,13 +870,16 @@ fn load_state_drops_the_warm_starts() {
 /// to the patch (`Params::incremental_repeats`). The new state after every
 /// pass is bit for bit the one of a full recomputation (so are the PPE
 /// matrix, rebuilt in the rows next to the patch, and the deflated CG's
-/// coarse space, rebuilt where those rows reach), here over five
-/// iterates of one step with the wall moving in and out, and with two
-/// pairs of fluid particles that the collision before the PPE separates.
+/// coarse space, rebuilt where those rows reach), here over seven passes
+/// of one step with the wall moving in and out, and with two pairs of
+/// fluid particles that the collision before the PPE separates; also with
+/// identity rows for the surface (`compact_rows = false`) and with a
+/// Laplacian radius other than the density's (kernel values recomputed in
+/// the assembly).
 #[test]
 fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
-    let run = |incremental: bool, collide_first: bool| {
-        let mut f = fluid(FLEX, &[]);
+    let run = |incremental: bool, collide_first: bool, sets: &[&str]| {
+        let mut f = fluid(FLEX, sets);
         f.params.incremental_repeats = incremental;
         f.params.collision_before_ppe = collide_first;
         f.advance_to(0.02, None, |_| {}).unwrap();
@@ -937,31 +940,73 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         }
         Ok::<_, FluidError>(out)
     };
-    let (a, b) = (run(true, true).unwrap(), run(false, true).unwrap());
-    // The collision before the PPE acted: without it the answer differs
-    // (or the pairs, meeting at 0.3 l0, throw a particle through a wall).
-    if let Ok(c) = run(false, false) {
-        assert!(c[0].1 != b[0].1, "the test pairs did not collide");
+    for sets in [
+        &[][..],
+        &["fluid.ppe.compact_rows=false"][..],
+        &["fluid.kernel.re_laplacian=2.6"][..],
+    ] {
+        let (a, b) = (
+            run(true, true, sets).unwrap(),
+            run(false, true, sets).unwrap(),
+        );
+        let used: Vec<bool> = a.iter().map(|x| x.0).collect();
+        assert_eq!(
+            used,
+            [false, true, true, true, true, true, true],
+            "{sets:?}"
+        );
+        assert!(b.iter().all(|x| !x.0 && !x.4 .0 && !x.4 .1));
+        // The PPE matrix's rows next to the patch only, and the deflation's
+        // coarse space only where they changed, in the repeats (unless a
+        // surface flag changed, which takes a full assembly).
+        let matrix: Vec<(bool, bool)> = a.iter().map(|x| x.4).collect();
+        assert_eq!(matrix[0], (false, false));
+        assert!(
+            matrix[1..5].iter().all(|m| *m == (true, true)),
+            "{sets:?} {matrix:?}"
+        );
+        if sets.is_empty() {
+            // The collision before the PPE acted: without it the answer
+            // differs (or the pairs, meeting at 0.3 l0, throw a particle
+            // through a wall).
+            if let Ok(c) = run(false, false, sets) {
+                assert!(c[0].1 != b[0].1, "the test pairs did not collide");
+            }
+            assert_eq!(matrix[5], (false, false), "{matrix:?}");
+            assert_eq!(matrix[6], (true, true), "{matrix:?}");
+        }
+        for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!(x.1 == y.1, "{sets:?} pass {k}: positions differ");
+            assert!(x.2 == y.2, "{sets:?} pass {k}: velocities differ");
+            assert!(x.3 == y.3, "{sets:?} pass {k}: pressures differ");
+        }
+        // The wall did move the answer (the passes are not all the same).
+        assert!(a[0].3 != a[2].3);
     }
-    let used: Vec<bool> = a.iter().map(|x| x.0).collect();
-    assert_eq!(used, [false, true, true, true, true, true, true]);
-    assert!(b.iter().all(|x| !x.0 && !x.4 .0 && !x.4 .1));
-    // The PPE matrix's rows next to the patch only, and the deflation's
-    // coarse space only where they changed, in the repeats (unless a
-    // surface flag changed, which takes a full assembly).
-    let matrix: Vec<(bool, bool)> = a.iter().map(|x| x.4).collect();
-    assert_eq!(matrix[0], (false, false));
-    assert!(
-        matrix[1..5].iter().all(|m| *m == (true, true)),
-        "{matrix:?}"
-    );
-    assert_eq!(matrix[5], (false, false), "{matrix:?}");
-    assert_eq!(matrix[6], (true, true), "{matrix:?}");
-    for (k, (x, y)) in a.iter().zip(&b).enumerate() {
-        assert!(x.1 == y.1, "pass {k}: positions differ");
-        assert!(x.2 == y.2, "pass {k}: velocities differ");
-        assert!(x.3 == y.3, "pass {k}: pressures differ");
-    }
-    // The wall did move the answer (the passes are not all the same).
-    assert!(a[0].3 != a[2].3);
+}
+
+/// A repeat with other parameters than the pass it would reuse (they are
+/// public) is a full pass: with `compact_rows` toggled the PPE rows are
+/// others without any surface flag changing.
+#[test]
+fn a_repeat_with_changed_parameters_is_a_full_pass() {
+    let mut f = fluid(FLEX, &[]);
+    f.advance_to(0.02, None, |_| {}).unwrap();
+    let ni = f.params.n_interface;
+    let ck = f.state().clone();
+    let disp = vec![[-1e-4, 0.0, 0.0]; ni];
+    let vel = vec![[-0.2, 0.0, 0.0]; ni];
+    let pass = |f: &mut fluid_node::Fluid| {
+        f.set_state(ck.clone()).unwrap();
+        f.expect_repeat();
+        f.step(5e-4, Some((&disp, &vel))).unwrap()
+    };
+    let first = pass(&mut f);
+    let again = pass(&mut f);
+    assert!(!first.incremental && again.incremental && again.incremental_matrix);
+    f.params.compact_rows = false;
+    let other = pass(&mut f);
+    assert!(!other.incremental && !other.incremental_matrix);
+    let again = pass(&mut f);
+    assert!(again.incremental && again.incremental_matrix);
 }
