@@ -1081,47 +1081,26 @@ mod tests {
             a
         };
         let b: Vec<f64> = (0..n).map(|i| ((i % 7) as f64 - 3.0) * 0.1 + 1.0).collect();
+        let solve = |a: &Matrix, x: &mut [f64], w: &mut CgWork| {
+            pcg(a, &b, x, 1e-10, 2000, Preconditioner::Deflated, w)
+        };
         // Rows 63 and 64 lie in two chunks (64 rows each).
         for at in [n - 2 * nx + 3, 5, 63] {
             let mut a = lap2d(nx, ny, 4);
             a.generation = 1;
             let mut w = CgWork::default();
             let mut x = vec![0.0; n];
-            pcg(
-                &a,
-                &b,
-                &mut x,
-                1e-10,
-                2000,
-                Preconditioner::Deflated,
-                &mut w,
-            );
+            solve(&a, &mut x, &mut w);
             assert!(!w.defl.partial);
             let a2 = stiffen(&a, at);
             let mut x2 = x.clone();
-            let r2 = pcg(
-                &a2,
-                &b,
-                &mut x2,
-                1e-10,
-                2000,
-                Preconditioner::Deflated,
-                &mut w,
-            );
+            let r2 = solve(&a2, &mut x2, &mut w);
             assert!(w.defl.partial, "row {at}: the setup was not partial");
             let mut full = a2.clone();
             full.changed_only = false;
             let mut wf = CgWork::default();
             let mut xf = x.clone();
-            let rf = pcg(
-                &full,
-                &b,
-                &mut xf,
-                1e-10,
-                2000,
-                Preconditioner::Deflated,
-                &mut wf,
-            );
+            let rf = solve(&full, &mut xf, &mut wf);
             assert!(!wf.defl.partial);
             assert_eq!(r2, rf, "row {at}");
             assert!(r2.converged && r2.iterations > 0);
@@ -1136,26 +1115,10 @@ mod tests {
         a.generation = 1;
         let mut w = CgWork::default();
         let mut x = vec![0.0; n];
-        pcg(
-            &a,
-            &b,
-            &mut x,
-            1e-10,
-            2000,
-            Preconditioner::Deflated,
-            &mut w,
-        );
+        solve(&a, &mut x, &mut w);
         let mut a3 = stiffen(&a, 5);
         a3.generation += 1;
-        pcg(
-            &a3,
-            &b,
-            &mut x,
-            1e-10,
-            2000,
-            Preconditioner::Deflated,
-            &mut w,
-        );
+        solve(&a3, &mut x, &mut w);
         assert!(!w.defl.partial);
     }
 
