@@ -89,6 +89,13 @@ pub struct CouplingConfig {
     /// Default true.
     #[serde(default = "d_true")]
     pub skip_dry: bool,
+    /// Implicit scheme: ask a fluid that offers it (capability `defer`) to
+    /// leave each pass's velocity and position correction until the window
+    /// is accepted (`commit`), so discarded iterates skip it. Exact: the
+    /// pressures and the accepted state are bit for bit the same. Default
+    /// true.
+    #[serde(default = "d_true")]
+    pub defer_fluid: bool,
     /// Rebuild the KFBI matrix at the start of every window on the deformed
     /// interface instead of once on the reference geometry (only to measure
     /// what building it once saves). Default false.
@@ -178,6 +185,7 @@ impl Default for CouplingConfig {
             radius: None,
             subsamples: d_sub(),
             skip_dry: true,
+            defer_fluid: true,
             rebuild_mapping: false,
             checkpoint_interval: 0,
             advance_timeout: d_timeout(),

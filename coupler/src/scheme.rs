@@ -114,6 +114,10 @@ struct Side {
     probes: Vec<f64>,
     dt_next: f64,
     stats: Vec<(String, f64)>,
+    /// Its `hello` lists the capability `defer` (`Advance::defer`, `commit`).
+    can_defer: bool,
+    /// A deferred pass waits for `commit`.
+    deferred: bool,
     /// Wall time of this process's calls to the participant, s, and their count.
     advance_s: f64,
     advance_calls: u64,
@@ -205,7 +209,7 @@ fn configure(
     scene: &str,
     threads: u32,
 ) -> Result<Side, CouplingError> {
-    let reply = configure_reply(&mut *p, role, scene, threads, 0, 0.0)?;
+    let (reply, can_defer) = configure_reply(&mut *p, role, scene, threads, 0, 0.0)?;
     let n = reply.probes.len();
     Ok(Side {
         p,
@@ -214,6 +218,8 @@ fn configure(
         dt_next: reply.dt_max,
         reply,
         stats: Vec::new(),
+        can_defer,
+        deferred: false,
         advance_s: 0.0,
         advance_calls: 0,
         checkpoint_s: 0.0,
@@ -221,7 +227,8 @@ fn configure(
     })
 }
 
-/// `hello` (version check) and `configure`, with the reply checked.
+/// `hello` (version check) and `configure`, with the reply checked; and
+/// whether the participant offers deferred passes (capability `defer`).
 fn configure_reply(
     p: &mut dyn Participant,
     role: Role,
@@ -229,8 +236,9 @@ fn configure_reply(
     threads: u32,
     window: u64,
     t: f64,
-) -> Result<ConfigureReply, CouplingError> {
+) -> Result<(ConfigureReply, bool), CouplingError> {
     let hello = p.hello();
+    let can_defer = hello.capabilities.iter().any(|c| c == "defer");
     if hello.version != PROTOCOL_VERSION {
         return Err(CouplingError::Participant {
             role: role.as_str(),
@@ -269,7 +277,7 @@ fn configure_reply(
             ),
         });
     }
-    Ok(reply)
+    Ok((reply, can_defer))
 }
 
 /// Typical spacing of a point set: the median nearest-neighbour distance
@@ -414,7 +422,10 @@ impl Coupling {
             .flatten()
         {
             let role = side.role;
-            let reply = configure_reply(&mut *side.p, role, &self.scene, self.threads, window, t)?;
+            let (reply, can_defer) =
+                configure_reply(&mut *side.p, role, &self.scene, self.threads, window, t)?;
+            side.can_defer = can_defer;
+            side.deferred = false;
             let old = &side.reply;
             if reply.mesh.len() != old.mesh.len() || reply.probes != old.probes {
                 return Err(CouplingError::Reply {
@@ -555,7 +566,24 @@ impl Coupling {
         dt: f64,
         fields: Vec<Field>,
     ) -> Result<AdvanceReply, CouplingError> {
+        Self::advance_side_deferred(side, window, iteration, t, dt, fields, false)
+    }
+
+    /// [`Coupling::advance_side`], deferred (`Advance::defer`) if `defer`
+    /// and the side offers it: the reply then carries the fields only, and
+    /// [`Coupling::commit_fluid`] gets the rest once the pass is accepted.
+    fn advance_side_deferred(
+        side: &mut Side,
+        window: u64,
+        iteration: u32,
+        t: f64,
+        dt: f64,
+        fields: Vec<Field>,
+        defer: bool,
+    ) -> Result<AdvanceReply, CouplingError> {
+        let defer = defer && side.can_defer;
         let req = Advance {
+            defer,
             version: PROTOCOL_VERSION,
             window,
             iteration,
@@ -568,6 +596,17 @@ impl Coupling {
         side.advance_s += t0.elapsed().as_secs_f64();
         side.advance_calls += 1;
         let reply = reply.map_err(side.err("advance", window, t))?;
+        side.deferred = defer;
+        if defer {
+            side.stats.clone_from(&reply.stats);
+            return Ok(reply);
+        }
+        Self::take_reply(side, window, &reply)?;
+        Ok(reply)
+    }
+
+    /// Keep a reply's probes, stats and next step.
+    fn take_reply(side: &mut Side, window: u64, reply: &AdvanceReply) -> Result<(), CouplingError> {
         if reply.probes.len() != side.probes.len() {
             return Err(CouplingError::Reply {
                 role: side.role.as_str(),
@@ -584,7 +623,35 @@ impl Coupling {
         if reply.dt_next.is_finite() && reply.dt_next > 0.0 {
             side.dt_next = reply.dt_next;
         }
-        Ok(reply)
+        Ok(())
+    }
+
+    /// The window is over: complete the fluid's deferred pass (`commit`)
+    /// and keep its probes and next step; its stats are added to the pass's.
+    fn commit_fluid(&mut self) -> Result<(), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        let Some(side) = self.fluid.as_mut() else {
+            return Ok(());
+        };
+        if !side.deferred {
+            return Ok(());
+        }
+        let t0 = std::time::Instant::now();
+        let reply = side.p.commit();
+        side.advance_s += t0.elapsed().as_secs_f64();
+        let reply = reply.map_err(side.err("commit", window, t))?;
+        side.deferred = false;
+        let pass = std::mem::take(&mut side.stats);
+        Self::take_reply(side, window, &reply)?;
+        let mut stats = pass;
+        for (k, v) in std::mem::take(&mut side.stats) {
+            match stats.iter_mut().find(|(n, _)| *n == k) {
+                Some(e) => e.1 = v,
+                None => stats.push((k, v)),
+            }
+        }
+        side.stats = stats;
+        Ok(())
     }
 
     /// Fluid with the wall at `(disp, vel)` on the nodes → nodal forces in `self.forces`.
@@ -594,6 +661,7 @@ impl Coupling {
         dt: f64,
         disp: &[f64],
         vel: &[f64],
+        defer: bool,
     ) -> Result<(), CouplingError> {
         let (window, t) = (self.window, self.t);
         let (Some(f), Some(map)) = (self.fluid.as_mut(), self.map.as_ref()) else {
@@ -605,7 +673,7 @@ impl Coupling {
         map.nodes_to_particles(disp, &mut pd)?;
         map.nodes_to_particles(vel, &mut pv)?;
         self.mapping_s += t0.elapsed().as_secs_f64();
-        let reply = Self::advance_side(
+        let reply = Self::advance_side_deferred(
             f,
             window,
             iteration,
@@ -615,6 +683,7 @@ impl Coupling {
                 Field::new("displacement", 3, pd),
                 Field::new("velocity", 3, pv),
             ],
+            defer,
         )?;
         let p = field(&reply.fields, "pressure").ok_or_else(|| CouplingError::Reply {
             role: "fluid",
@@ -786,7 +855,7 @@ impl Coupling {
     fn explicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
         let disp = self.predictor(dt);
         let vel = self.v.clone();
-        self.fluid_pass(0, dt, &disp, &vel)?;
+        self.fluid_pass(0, dt, &disp, &vel, false)?;
         if self.can_skip() {
             report.skipped_structure = true;
             return Ok(());
@@ -853,7 +922,14 @@ impl Coupling {
     }
 
     fn implicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
+        self.implicit_passes(dt, report)?;
+        // The accepted pass is the fluid's last one: complete it.
+        self.commit_fluid()
+    }
+
+    fn implicit_passes(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
         let n = self.d.len();
+        let defer = self.cfg.defer_fluid;
         // The structure's checkpoint waits until the window turns out wet.
         self.checkpoint(true, true, false)?;
         self.accel.start_window();
@@ -870,7 +946,7 @@ impl Coupling {
             }
             let disp = x[..n].to_vec();
             let vel: Vec<f64> = x[n..].iter().map(|v| v / dt).collect();
-            self.fluid_pass(k, dt, &disp, &vel)?;
+            self.fluid_pass(k, dt, &disp, &vel, defer)?;
             if k == 0 {
                 if self.can_skip() {
                     report.skipped_structure = true;
@@ -945,7 +1021,7 @@ impl Coupling {
                         self.checkpoint(false, true, true)?;
                         let disp = bx[..n].to_vec();
                         let vel: Vec<f64> = bx[n..].iter().map(|v| v / dt).collect();
-                        self.fluid_pass(k, dt, &disp, &vel)?;
+                        self.fluid_pass(k, dt, &disp, &vel, defer)?;
                         let out = self.structure_pass(k, dt)?;
                         report.iterations = k + 1;
                         report.residual = brel;

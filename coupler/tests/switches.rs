@@ -113,3 +113,36 @@ fn rebuilt_mapping_moves_the_resting_wall_by_far_less_than_its_tolerance() {
     }
     assert!(moved, "rebuilding the mapping changed no bit");
 }
+
+/// `coupling.defer_fluid` (default true): the fluid's discarded iterates
+/// skip their correction, and the run is the same bit for bit as without.
+#[test]
+fn deferred_fluid_passes_change_no_bit() {
+    let base = ["run.end_time=0.05", "run.vtk=false"];
+    let a = run_scene("hydrostatic-2d-elastic-wall.toml", &base, true);
+    let mut sets = base.to_vec();
+    sets.push("coupling.defer_fluid=false");
+    let b = run_scene("hydrostatic-2d-elastic-wall.toml", &sets, true);
+    assert!(a.summary["windows"].as_u64() > Some(10));
+    assert_eq!(a.summary["windows"], b.summary["windows"]);
+    assert_eq!(
+        a.summary["mean_iterations"], b.summary["mean_iterations"],
+        "{} / {}",
+        a.summary, b.summary
+    );
+    let bits = |r: &RunResult| -> Vec<u64> {
+        r.rows
+            .iter()
+            .flat_map(|(t, v)| std::iter::once(t.to_bits()).chain(v.iter().map(|x| x.to_bits())))
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    // The first run did defer (its commits took time), the second did not.
+    let commit = |r: &RunResult| r.summary["fluid_busy_commit_s"].as_f64().unwrap_or(-1.0);
+    assert!(
+        commit(&a) > 0.0 && commit(&b) == 0.0,
+        "{} / {}",
+        commit(&a),
+        commit(&b)
+    );
+}

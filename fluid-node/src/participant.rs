@@ -6,6 +6,12 @@
 //! the end of the window), moves the patch's wall particles and the dummies
 //! behind them (linear in time across the sub-steps), and returns `pressure`
 //! (1 per interface point) and the fluid probes at the end of the window.
+//!
+//! Feature `defer` (proto's `Advance::defer`): a deferred `advance` leaves
+//! its last step pending after the pressures (`Fluid::advance_to_pending`)
+//! and replies with `pressure` only. `read_checkpoint` drops the pending
+//! step; `commit`, and any other call, completes it first. The implicit
+//! coupler's discarded iterates so skip the correction of every particle.
 
 use crate::probes::fluid_probes;
 use crate::solver::{Fluid, FluidState};
@@ -68,6 +74,8 @@ struct Busy {
     first_s: f64,
     repeat_s: f64,
     checkpoint_s: f64,
+    /// `commit`: the deferred correction of the accepted pass.
+    commit_s: f64,
 }
 
 fn numerical(e: FluidError) -> ParticipantError {
@@ -87,6 +95,22 @@ impl FluidParticipant {
         self.fluid
             .as_mut()
             .ok_or_else(|| ParticipantError::state("configure has not been called"))
+    }
+
+    /// The solver with a pending (deferred) step completed.
+    fn settled(&mut self) -> Result<&mut Fluid, ParticipantError> {
+        let pool = self.threads.take();
+        let out = match self.fluid.as_mut() {
+            None => Err(ParticipantError::state("configure has not been called")),
+            Some(fluid) => match &pool {
+                Some(p) => p.install(|| fluid.finish_pending()),
+                None => fluid.finish_pending(),
+            }
+            .map_err(numerical),
+        };
+        self.threads = pool;
+        out?;
+        self.fluid()
     }
 
     /// The solver (after configure).
@@ -134,7 +158,12 @@ impl Participant for FluidParticipant {
             version: PROTOCOL_VERSION,
             role: Role::Fluid,
             name: format!("fluid-node {}", env!("CARGO_PKG_VERSION")),
-            capabilities: vec!["checkpoint".into(), "save_state".into(), "snapshot".into()],
+            capabilities: vec![
+                "checkpoint".into(),
+                "save_state".into(),
+                "snapshot".into(),
+                "defer".into(),
+            ],
         }
     }
 
@@ -166,7 +195,7 @@ impl Participant for FluidParticipant {
 
     fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
         let t0 = Instant::now();
-        let fluid = self.fluid()?;
+        let fluid = self.settled()?;
         let s = fluid.state().clone();
         // The coupler will repeat the steps from here: keep their caches.
         fluid.expect_repeat();
@@ -181,6 +210,7 @@ impl Participant for FluidParticipant {
             .checkpoint
             .clone()
             .ok_or_else(|| ParticipantError::state("read_checkpoint without write_checkpoint"))?;
+        // `set_state` drops a pending (deferred) step: that pass is undone.
         let fluid = self.fluid()?;
         fluid.set_state(s).map_err(numerical)?;
         fluid.expect_repeat();
@@ -208,8 +238,28 @@ impl Participant for FluidParticipant {
         out
     }
 
+    fn commit(&mut self) -> Result<AdvanceReply, ParticipantError> {
+        let t0 = Instant::now();
+        let fluid = self.settled()?;
+        let probes = fluid.probe_values();
+        let (ke, pe) = energies(fluid);
+        let dt_next = fluid.dt_allowed();
+        self.busy.commit_s += t0.elapsed().as_secs_f64();
+        Ok(AdvanceReply {
+            version: PROTOCOL_VERSION,
+            fields: vec![],
+            dt_next,
+            probes,
+            substeps: 0,
+            stats: vec![
+                ("kinetic_energy".into(), ke),
+                ("potential_energy".into(), pe),
+            ],
+        })
+    }
+
     fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
-        let fluid = self.fluid()?;
+        let fluid = self.settled()?;
         let s = fluid.state();
         let idx: Vec<usize> = (0..s.pos.len())
             .filter(|&i| s.kind[i] == Kind::Fluid)
@@ -236,7 +286,7 @@ impl Participant for FluidParticipant {
     }
 
     fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
-        let fluid = self.fluid()?;
+        let fluid = self.settled()?;
         rmp_serde::to_vec_named(fluid.state())
             .map_err(|e| ParticipantError::new(proto::ErrorKind::Internal, e.to_string()))
     }
@@ -255,8 +305,9 @@ impl Participant for FluidParticipant {
             ("busy_advance_first_s", self.busy.first_s),
             ("busy_advance_repeat_s", self.busy.repeat_s),
             ("busy_checkpoint_s", self.busy.checkpoint_s),
+            ("busy_commit_s", self.busy.commit_s),
         ];
-        let fluid = self.fluid()?;
+        let fluid = self.settled()?;
         let s = fluid.state();
         let mean_it = if s.ppe_solves > 0 {
             s.ppe_iterations as f64 / s.ppe_solves as f64
@@ -327,24 +378,42 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
     let (mut iters, mut maxit) = (0u64, 0u32);
     let (mut unconverged, mut fallback) = (0u32, 0u32);
     let (mut warm, mut reused, mut extrapolated) = (0u32, 0u32, 0u32);
-    let substeps = fluid
-        .advance_to(req.t + req.dt, patch, |st| {
-            warm += st.warm_started as u32;
-            extrapolated += st.warm_extrapolated as u32;
-            reused += st.search_reused as u32;
-            iters += st.ppe_iterations as u64;
-            maxit = maxit.max(st.ppe_iterations);
-            unconverged += (!st.ppe_converged) as u32;
-            fallback += st.ppe_deflation_fallback as u32;
-        })
-        .map_err(numerical)?;
+    let on_step = |st: &crate::solver::StepStats| {
+        warm += st.warm_started as u32;
+        extrapolated += st.warm_extrapolated as u32;
+        reused += st.search_reused as u32;
+        iters += st.ppe_iterations as u64;
+        maxit = maxit.max(st.ppe_iterations);
+        unconverged += (!st.ppe_converged) as u32;
+        fallback += st.ppe_deflation_fallback as u32;
+    };
+    let t_end = req.t + req.dt;
+    let substeps = if req.defer {
+        fluid.advance_to_pending(t_end, patch, on_step)
+    } else {
+        fluid.advance_to(t_end, patch, on_step)
+    }
+    .map_err(numerical)?;
     let pressure = fluid.interface_pressure();
-    let probes = fluid.probe_values();
-    let (ke, pe) = energies(fluid);
+    // A deferred pass has no end state yet: `commit` gives its probes,
+    // next step and energies.
+    let (probes, dt_next, energy) = if req.defer {
+        (vec![], 0.0, vec![])
+    } else {
+        let (ke, pe) = energies(fluid);
+        (
+            fluid.probe_values(),
+            fluid.dt_allowed(),
+            vec![
+                ("kinetic_energy".into(), ke),
+                ("potential_energy".into(), pe),
+            ],
+        )
+    };
     Ok(AdvanceReply {
         version: PROTOCOL_VERSION,
         fields: vec![Field::new("pressure", 1, pressure)],
-        dt_next: fluid.dt_allowed(),
+        dt_next,
         probes,
         substeps,
         stats: vec![
@@ -365,9 +434,10 @@ fn advance_impl(fluid: &mut Fluid, req: &Advance) -> Result<AdvanceReply, Partic
             // ... of which started from the extrapolation over earlier passes.
             ("ppe_extrapolated_steps".into(), extrapolated as f64),
             ("search_reused_steps".into(), reused as f64),
-            ("kinetic_energy".into(), ke),
-            ("potential_energy".into(), pe),
-        ],
+        ]
+        .into_iter()
+        .chain(energy)
+        .collect(),
     })
 }
 

@@ -258,6 +258,19 @@ struct Scratch {
     warm_spare: Vec<Vec<f64>>,
     /// The warm start extrapolated from a step's earlier passes (by id).
     warm_x: Vec<f64>,
+    /// A step solved up to its pressures (`p_new`) whose correction waits
+    /// ([`Fluid::advance_to_pending`]).
+    pending: Option<Pending>,
+}
+
+/// What the correction of a pending step needs besides the scratch.
+#[derive(Clone, Copy, Debug)]
+struct Pending {
+    dt: f64,
+    iterations: u32,
+    /// The time the step ends at, if not `t + dt` (the last step of
+    /// [`Fluid::advance_steps`] lands on `t_end` exactly).
+    t_end: Option<f64>,
 }
 
 /// A PPE solution kept for a repeated step (see `Scratch::warm`).
@@ -430,6 +443,8 @@ impl Fluid {
         }
         self.state = s;
         self.scratch.valid = false;
+        // A pending step belonged to the state replaced.
+        self.scratch.pending = None;
         Ok(())
     }
 
@@ -541,13 +556,19 @@ impl Fluid {
         out
     }
 
-    /// Pressure of each interface particle, Pa.
+    /// Pressure of each interface particle, Pa: at the end of the pending
+    /// step if there is one (the same values its completion will keep).
     pub fn interface_pressure(&self) -> Vec<f64> {
         let mut out = vec![0.0; self.params.n_interface];
         let s = &self.state;
+        let pres = if self.scratch.pending.is_some() {
+            &self.scratch.p_new
+        } else {
+            &s.pressure
+        };
         for i in 0..s.pos.len() {
             if s.kind[i] == Kind::Wall && s.patch[i] != NONE {
-                out[s.patch[i] as usize] = s.pressure[i];
+                out[s.patch[i] as usize] = pres[i];
             }
         }
         out
@@ -617,7 +638,31 @@ impl Fluid {
         dt: f64,
         patch_end: Option<PatchFields<'_>>,
     ) -> Result<StepStats, FluidError> {
-        self.step_stages(dt, patch_end, false)
+        self.finish_pending()?;
+        let mut st = self.step_stages(dt, patch_end, false)?;
+        st.time_correct += self.finish_pending()?;
+        Ok(st)
+    }
+
+    /// Is a step pending ([`Fluid::advance_to_pending`])?
+    pub fn has_pending(&self) -> bool {
+        self.scratch.pending.is_some()
+    }
+
+    /// Complete a pending step (eq. 2's velocity and position correction,
+    /// the collision safeguard, the wall planes, the NaN and wall checks):
+    /// the state is then exactly what [`Fluid::advance_to`] would have left.
+    /// Returns the seconds it took (0 with nothing pending). On an error the
+    /// state stays at the step before, as with [`Fluid::step`].
+    pub fn finish_pending(&mut self) -> Result<f64, FluidError> {
+        match self.scratch.pending.take() {
+            Some(pd) => {
+                let t0 = Instant::now();
+                self.correct(pd)?;
+                Ok(t0.elapsed().as_secs_f64())
+            }
+            None => Ok(0.0),
+        }
     }
 
     /// Benchmark entry (not API): [`Self::step`] up to and including the PPE
@@ -628,6 +673,7 @@ impl Fluid {
     /// `time_assemble`: matrix and right-hand side) and the PPE row count.
     #[doc(hidden)]
     pub fn bench_assemble_ppe(&mut self, dt: f64) -> Result<StepStats, FluidError> {
+        self.finish_pending()?;
         self.step_stages(dt, None, true)
     }
 
@@ -1254,6 +1300,38 @@ impl Fluid {
             });
         }
 
+        st.time_correct = t4.elapsed().as_secs_f64();
+        // Kept for a repeat of this step (the correction does not change
+        // what it reads).
+        if sc.repeat_from.is_some() {
+            keep_warm_start(sc, state, dt, p.extrapolate_warm_start);
+        }
+        sc.pending = Some(Pending {
+            dt,
+            iterations: res.iterations,
+            t_end: None,
+        });
+        Ok(st)
+    }
+
+    /// Steps 6–8 of the pending step `pd`: see [`Fluid::finish_pending`].
+    fn correct(&mut self, pd: Pending) -> Result<(), FluidError> {
+        let Pending {
+            dt,
+            iterations,
+            t_end,
+        } = pd;
+        let p = &self.params;
+        let dim = p.dim;
+        let df = dim as f64;
+        let n0 = p.rn.n0;
+        let tiny = 1e-12 * p.l0 * p.l0;
+        let state = &self.state;
+        let sc = &mut self.scratch;
+        let n = state.pos.len();
+        let nbrs = &sc.nbrs;
+        let pstar = &sc.pstar;
+        let vstar = &sc.vstar;
         // 6. Pressure gradient (eq. 2), velocity and position correction.
         sc.pos_new.resize(n, [0.0; 3]);
         sc.vel_new.resize(n, [0.0; 3]);
@@ -1335,7 +1413,7 @@ impl Fluid {
 
         // 7. Collision safeguard (Jacobi style: reads the corrected velocities, writes new ones).
         if p.collision {
-            let fixes = collisions(&p, kind, nbrs, &sc.pos_new, &sc.vel_new, true);
+            let fixes = collisions(p, kind, nbrs, &sc.pos_new, &sc.vel_new, true);
             apply_collisions(&fixes, dt, &mut sc.pos_new, &mut sc.vel_new);
         }
         // 7b. Wall planes of the rigid tank faces: a fluid particle inside
@@ -1390,7 +1468,6 @@ impl Fluid {
                     }
                 });
         }
-        st.time_correct = t4.elapsed().as_secs_f64();
 
         // 8. Checks (NaN, wall penetration) on the new values; on error the
         // state is left at the last good step.
@@ -1399,19 +1476,16 @@ impl Fluid {
         self.check(step, t_new)?;
         let sc = &mut self.scratch;
         let state = &mut self.state;
-        if sc.repeat_from.is_some() {
-            keep_warm_start(sc, state, dt, p.extrapolate_warm_start);
-        }
         std::mem::swap(&mut state.pos, &mut sc.pos_new);
         std::mem::swap(&mut state.vel, &mut sc.vel_new);
         std::mem::swap(&mut state.pressure, &mut sc.p_new);
         state.step = step;
-        state.t = t_new;
-        state.ppe_iterations += res.iterations as u64;
+        state.t = t_end.unwrap_or(t_new);
+        state.ppe_iterations += iterations as u64;
         state.ppe_solves += 1;
         self.probes
             .update_filters(&mut self.state, &self.params, &self.scratch.index_of, dt);
-        Ok(st)
+        Ok(())
     }
 
     fn check(&self, step: u64, t: f64) -> Result<(), FluidError> {
@@ -1498,7 +1572,25 @@ impl Fluid {
         patch_end: Option<PatchFields<'_>>,
         on_step: impl FnMut(&StepStats),
     ) -> Result<u32, FluidError> {
-        self.advance_steps(t_end, patch_end, u32::MAX, on_step)
+        self.advance_inner(t_end, patch_end, u32::MAX, false, on_step)
+    }
+
+    /// [`Fluid::advance_to`] with the last step left pending: solved up to
+    /// its pressures, so [`Fluid::interface_pressure`] gives the values at
+    /// `t_end`, but not yet corrected (velocities and positions). A coupling
+    /// iterate that is discarded (the state put back by
+    /// [`Fluid::set_state`], which drops the pending step) never pays for
+    /// the correction; [`Fluid::finish_pending`], or the next step,
+    /// completes it, bit for bit as [`Fluid::advance_to`] would have. Until
+    /// then [`Fluid::state`], the probes and [`Fluid::dt_allowed`] are those
+    /// of the state before the pending step.
+    pub fn advance_to_pending(
+        &mut self,
+        t_end: f64,
+        patch_end: Option<PatchFields<'_>>,
+        on_step: impl FnMut(&StepStats),
+    ) -> Result<u32, FluidError> {
+        self.advance_inner(t_end, patch_end, u32::MAX, true, on_step)
     }
 
     /// The first `max_steps` steps of [`Fluid::advance_to`]`(t_end)`, bit
@@ -1511,8 +1603,20 @@ impl Fluid {
         t_end: f64,
         patch_end: Option<PatchFields<'_>>,
         max_steps: u32,
+        on_step: impl FnMut(&StepStats),
+    ) -> Result<u32, FluidError> {
+        self.advance_inner(t_end, patch_end, max_steps, false, on_step)
+    }
+
+    fn advance_inner(
+        &mut self,
+        t_end: f64,
+        patch_end: Option<PatchFields<'_>>,
+        max_steps: u32,
+        defer_last: bool,
         mut on_step: impl FnMut(&StepStats),
     ) -> Result<u32, FluidError> {
+        self.finish_pending()?;
         let t_start = self.state.t;
         let (d0, v0) = (self.state.patch_disp.clone(), self.state.patch_vel.clone());
         let mut steps = 0;
@@ -1553,6 +1657,14 @@ impl Fluid {
                 }
                 None => None,
             };
+            if last && defer_last {
+                let st = self.step_stages(dt, pe, false)?;
+                if let Some(pd) = self.scratch.pending.as_mut() {
+                    pd.t_end = Some(t_end);
+                }
+                on_step(&st);
+                return Ok(steps + 1);
+            }
             let st = self.step(dt, pe)?;
             if last {
                 self.state.t = t_end;

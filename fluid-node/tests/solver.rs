@@ -665,6 +665,7 @@ fn flex_participant() -> (FluidParticipant, usize) {
 /// The first 10 ms window of [`FLEX`] with the wall moved by `disp` (x).
 fn push_wall(n: usize, disp: f64) -> Advance {
     Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,
@@ -1009,4 +1010,107 @@ fn a_repeat_with_changed_parameters_is_a_full_pass() {
     assert!(!other.incremental && !other.incremental_matrix);
     let again = pass(&mut f);
     assert!(again.incremental && again.incremental_matrix);
+}
+
+/// Deferred passes (`Advance::defer`, feature `defer`): an implicit
+/// window's iterates reply with the interface pressures only, a
+/// `read_checkpoint` drops the pending correction, and `commit` (or any
+/// other call, here `save_state`) completes the accepted one. Against the
+/// same calls without deferral, every pass's pressures, the commit's
+/// probes, next step and energies, and the whole state after two windows
+/// are the same bit for bit.
+#[test]
+fn deferred_passes_change_no_bit() {
+    let run = |defer: bool| {
+        let (mut p, n) = flex_participant();
+        let mut pressures = Vec::new();
+        p.write_checkpoint().unwrap();
+        let mut last = None;
+        for (k, d) in [-0.002, -0.0021, -0.00211].into_iter().enumerate() {
+            if k > 0 {
+                p.read_checkpoint().unwrap();
+            }
+            let mut req = push_wall(n, d);
+            req.iteration = k as u32;
+            req.defer = defer;
+            let r = p.advance(&req).unwrap();
+            if defer {
+                assert!(r.probes.is_empty() && r.dt_next == 0.0);
+            }
+            pressures.push(
+                r.fields[0]
+                    .values
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>(),
+            );
+            last = Some(r);
+        }
+        let end = if defer {
+            p.commit().unwrap()
+        } else {
+            last.unwrap()
+        };
+        let stat_bits = |name: &str| stat(&end, name).to_bits();
+        let closing = (
+            end.probes.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            end.dt_next.to_bits(),
+            stat_bits("kinetic_energy"),
+            stat_bits("potential_energy"),
+        );
+        // A second window, deferred and completed by `save_state`.
+        p.write_checkpoint().unwrap();
+        let mut req = push_wall(n, -0.003);
+        req.window = 1;
+        req.t = 0.01;
+        req.defer = defer;
+        pressures.push(
+            p.advance(&req).unwrap().fields[0]
+                .values
+                .iter()
+                .map(|v| v.to_bits())
+                .collect(),
+        );
+        let state = p.save_state().unwrap();
+        (pressures, closing, state)
+    };
+    let (a, b) = (run(false), run(true));
+    assert_eq!(a.0, b.0, "interface pressures of the passes");
+    assert_eq!(
+        a.1, b.1,
+        "probes, next step and energies at the window's end"
+    );
+    assert!(a.2 == b.2, "state after the second window");
+}
+
+/// The library side: `advance_to_pending` then `finish_pending` is
+/// `advance_to` bit for bit; `set_state` drops a pending step.
+#[test]
+fn a_pending_step_completes_or_is_dropped() {
+    let mut a = fluid(HYDRO_2D, &[]);
+    let mut b = fluid(HYDRO_2D, &[]);
+    // The same calls (Δt = 5e-4: the last one is one step).
+    a.advance_to(0.0045, None, |_| {}).unwrap();
+    a.advance_to(0.005, None, |_| {}).unwrap();
+    b.advance_to(0.0045, None, |_| {}).unwrap();
+    let before = b.state().clone();
+    assert_eq!(b.advance_to_pending(0.005, None, |_| {}).unwrap(), 1);
+    assert!(b.has_pending());
+    assert_eq!(b.state().t, before.t, "the state waits for the correction");
+    let kept = b.state().clone();
+    b.set_state(kept).unwrap();
+    assert!(!b.has_pending(), "set_state drops the pending step");
+    b.advance_to_pending(0.005, None, |_| {}).unwrap();
+    assert!(b.finish_pending().unwrap() >= 0.0);
+    let bits = |f: &Fluid| -> Vec<u64> {
+        let s = f.state();
+        s.pos
+            .iter()
+            .chain(&s.vel)
+            .flat_map(|x| x.map(f64::to_bits))
+            .chain(s.pressure.iter().map(|p| p.to_bits()))
+            .chain([s.t.to_bits(), s.step])
+            .collect()
+    };
+    assert_eq!(bits(&a), bits(&b));
 }

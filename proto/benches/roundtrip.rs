@@ -71,6 +71,7 @@ impl Participant for Echo {
 
 fn request() -> Advance {
     Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window: 12,
         iteration: 3,

@@ -657,6 +657,10 @@ fn dispatch(
                 let _: Empty = decode_request(name, bytes)?;
                 ok(codec::encode_ok(&p.finalize()?))
             }
+            Verb::Commit => {
+                let _: Empty = decode_request(name, bytes)?;
+                ok(codec::encode_ok(&p.commit()?))
+            }
         }
     };
     match catch_unwind(AssertUnwindSafe(run)) {
@@ -737,7 +741,7 @@ impl Timeouts {
             Verb::Hello => self.hello,
             Verb::Configure => self.configure,
             Verb::WriteCheckpoint | Verb::ReadCheckpoint => self.checkpoint,
-            Verb::Advance => self.advance,
+            Verb::Advance | Verb::Commit => self.advance,
             Verb::Snapshot => self.snapshot,
             Verb::SaveState | Verb::LoadState => self.state,
             Verb::Finalize => self.finalize,
@@ -857,7 +861,7 @@ pub struct RemoteParticipant {
     bus: Bus,
     role: Role,
     timeouts: Timeouts,
-    keys: [String; 9],
+    keys: [String; 10],
     hello: Option<HelloReply>,
     link: Link,
 }
@@ -1087,5 +1091,9 @@ impl Participant for RemoteParticipant {
 
     fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
         self.empty(Verb::Finalize)
+    }
+
+    fn commit(&mut self) -> Result<AdvanceReply, ParticipantError> {
+        self.empty(Verb::Commit)
     }
 }

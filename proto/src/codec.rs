@@ -208,6 +208,7 @@ mod tests {
 
     fn advance() -> Advance {
         Advance {
+            defer: false,
             version: PROTOCOL_VERSION,
             window: 3,
             iteration: 1,

@@ -24,11 +24,13 @@ pub enum Verb {
     SaveState,
     LoadState,
     Finalize,
+    /// Optional (feature `defer`): complete a deferred `advance`.
+    Commit,
 }
 
 impl Verb {
     /// Every verb, in the order of the call sequence.
-    pub const ALL: [Verb; 9] = [
+    pub const ALL: [Verb; 10] = [
         Verb::Hello,
         Verb::Configure,
         Verb::WriteCheckpoint,
@@ -38,6 +40,7 @@ impl Verb {
         Verb::SaveState,
         Verb::LoadState,
         Verb::Finalize,
+        Verb::Commit,
     ];
 
     /// The key chunk (`"hello"`, `"write_checkpoint"`, ...).
@@ -52,6 +55,7 @@ impl Verb {
             Verb::SaveState => "save_state",
             Verb::LoadState => "load_state",
             Verb::Finalize => "finalize",
+            Verb::Commit => "commit",
         }
     }
 

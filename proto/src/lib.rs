@@ -7,7 +7,7 @@
 //!
 //! Call order, per participant: `hello` → `configure` → (per window:
 //! [`write_checkpoint`] → `advance`* with `read_checkpoint` between
-//! iterations) → `finalize`.
+//! iterations [→ `commit` after deferred passes]) → `finalize`.
 
 pub mod codec;
 pub mod keys;
@@ -73,6 +73,15 @@ pub trait Participant: Send {
     fn read_checkpoint(&mut self) -> Result<(), ParticipantError>;
     /// Advance one coupling window from `t` by `dt` with the given input fields.
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError>;
+    /// Complete a deferred `advance` (`Advance::defer`) and reply with what
+    /// it left out (`probes`, `dt_next`, `stats`; `fields` empty). Only for
+    /// participants whose `hello` lists the capability `"defer"`; the
+    /// default refuses.
+    fn commit(&mut self) -> Result<AdvanceReply, ParticipantError> {
+        Err(ParticipantError::protocol(
+            "commit: this participant does not defer (no \"defer\" capability)",
+        ))
+    }
     /// Fields for output (VTK) at the current state.
     fn snapshot(&mut self) -> Result<Snapshot, ParticipantError>;
     /// Serialize the whole state (for restart files).

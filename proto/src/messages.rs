@@ -289,6 +289,19 @@ pub struct Advance {
     pub t: f64,
     pub dt: f64,
     pub fields: Vec<Field>,
+    /// Optional (feature `defer`, for a participant whose `hello` lists it):
+    /// the caller may throw this pass away (an implicit coupling iterate
+    /// that `read_checkpoint` undoes). The participant may then reply with
+    /// its output `fields` only (`probes` empty, `dt_next` 0) and leave the
+    /// rest of its last step undone until the next call: `read_checkpoint`
+    /// drops it, any other call completes it first. `commit` completes it
+    /// and replies with what was left out. Absent means false.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub defer: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 /// `advance` reply.

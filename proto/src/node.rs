@@ -130,6 +130,12 @@ impl Participant for HangAfter {
         }
         self.inner.finalize()
     }
+    fn commit(&mut self) -> Result<AdvanceReply, ParticipantError> {
+        if self.hung {
+            return Err(self.hang("commit"));
+        }
+        self.inner.commit()
+    }
 }
 
 /// Serve `participant` as `role` as `opts` says.

@@ -213,6 +213,7 @@ fn quick() -> Timeouts {
 
 fn advance(window: u64, iteration: u32, t: f64, force: Vec<f64>) -> Advance {
     Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window,
         iteration,

@@ -24,6 +24,7 @@ fn all_decoders(bytes: &[u8]) {
 
 fn sample_advance(values: Vec<f64>) -> Advance {
     Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window: 4,
         iteration: 2,

@@ -324,6 +324,7 @@ fn hello_bytes() -> Vec<u8> {
 
 fn advance_bytes() -> Vec<u8> {
     codec::encode(&Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,
@@ -547,6 +548,7 @@ fn scenario_certified_participants() {
     s.configure(&configure).expect("configure structure");
     let reply = s
         .advance(&Advance {
+            defer: false,
             version: PROTOCOL_VERSION,
             window: 0,
             iteration: 0,
@@ -679,6 +681,7 @@ fn scenario_python_structure_node() {
         force[3 * 2 + 1] = 10.0;
         let r = s
             .advance(&Advance {
+                defer: false,
                 version: PROTOCOL_VERSION,
                 window: 0,
                 iteration: 0,

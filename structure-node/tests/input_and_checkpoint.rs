@@ -142,6 +142,7 @@ fn adv(t: f64, dt: f64, window: u64, scale: f64) -> Advance {
         values.extend([scale * (1.0 + i as f64 * 0.1), 7.0, -3.0]);
     }
     Advance {
+        defer: false,
         version: PROTOCOL_VERSION,
         window,
         iteration: 0,
