@@ -644,6 +644,17 @@ impl Fluid {
         Ok(st)
     }
 
+    /// [`Fluid::step`] left pending after its pressures (see
+    /// [`Fluid::advance_to_pending`]).
+    pub fn step_pending(
+        &mut self,
+        dt: f64,
+        patch_end: Option<PatchFields<'_>>,
+    ) -> Result<StepStats, FluidError> {
+        self.finish_pending()?;
+        self.step_stages(dt, patch_end, false)
+    }
+
     /// Is a step pending ([`Fluid::advance_to_pending`])?
     pub fn has_pending(&self) -> bool {
         self.scratch.pending.is_some()
@@ -1658,7 +1669,7 @@ impl Fluid {
                 None => None,
             };
             if last && defer_last {
-                let st = self.step_stages(dt, pe, false)?;
+                let st = self.step_pending(dt, pe)?;
                 if let Some(pd) = self.scratch.pending.as_mut() {
                     pd.t_end = Some(t_end);
                 }

@@ -8,7 +8,11 @@
 //! `--repeat K` times what an implicit coupling iteration costs: every step
 //! is taken once more K times from the same state (checkpointed as the
 //! participant does), the wall patch moved by a further 1e-5 m along its
-//! normal each time, and those repeats are reported apart.
+//! normal each time, and those repeats are reported apart. With `--defer`
+//! the repeats are deferred passes, as the implicit coupler runs them
+//! (`coupling.defer_fluid`): each stops after its pressures, the next
+//! restore drops it, and the last one (the window's accepted pass, from
+//! which the run goes on) is completed; its completion is timed with it.
 
 use anyhow::{bail, Context, Result};
 use fluid_node::participant::build;
@@ -23,6 +27,7 @@ fn main() -> Result<()> {
     let (mut t0, mut t1) = (0.5, 0.7);
     let mut cache: Option<PathBuf> = None;
     let mut repeat = 0usize;
+    let mut defer = false;
     let mut sets = Vec::new();
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -30,13 +35,14 @@ fn main() -> Result<()> {
             "--to" => t1 = args.next().context("--to T")?.parse()?,
             "--cache" => cache = Some(args.next().context("--cache FILE")?.into()),
             "--repeat" => repeat = args.next().context("--repeat K")?.parse()?,
+            "--defer" => defer = true,
             "--set" => sets.push(args.next().context("--set k=v")?),
             s if !s.starts_with("--") && scene.is_none() => scene = Some(PathBuf::from(s)),
             other => bail!("unknown argument `{other}`"),
         }
     }
     let scene = scene.context(
-        "usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--repeat K] [--set k=v]",
+        "usage: fluid-bench SCENE [--from T0] [--to T1] [--cache FILE] [--repeat K [--defer]] [--set k=v]",
     )?;
     let doc = SceneDoc::load(&scene, &sets)?;
     let (_, mut fluid) = build(&doc)?;
@@ -97,7 +103,12 @@ fn main() -> Result<()> {
         // The first pass has the wall at rest (patch(0) is zero).
         let fields = (ni > 0).then_some((still.as_slice(), still.as_slice()));
         let ts = Instant::now();
-        let st = fluid.step(dt, fields)?;
+        // Deferred, the first pass is dropped by the first repeat's restore.
+        let st = if defer && repeat > 0 {
+            fluid.step_pending(dt, fields)?
+        } else {
+            fluid.step(dt, fields)?
+        };
         wall.push(ts.elapsed().as_secs_f64());
         stats.push(st);
         if let Some(ck) = ck {
@@ -108,7 +119,15 @@ fn main() -> Result<()> {
                 restore += tr.elapsed().as_secs_f64();
                 let d = patch(k);
                 let ts = Instant::now();
-                let st = fluid.step(dt, Some((&d, &still)))?;
+                let st = if defer {
+                    let st = fluid.step_pending(dt, Some((&d, &still)))?;
+                    if k == repeat {
+                        fluid.finish_pending()?;
+                    }
+                    st
+                } else {
+                    fluid.step(dt, Some((&d, &still)))?
+                };
                 rwall.push(ts.elapsed().as_secs_f64());
                 rstats.push(st);
             }
