@@ -206,13 +206,19 @@ impl Participant for FluidParticipant {
 
     fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
         let t0 = Instant::now();
-        let s = self
-            .checkpoint
-            .clone()
-            .ok_or_else(|| ParticipantError::state("read_checkpoint without write_checkpoint"))?;
-        // `set_state` drops a pending (deferred) step: that pass is undone.
-        let fluid = self.fluid()?;
-        fluid.set_state(s).map_err(numerical)?;
+        let (Some(fluid), Some(ck)) = (self.fluid.as_mut(), self.checkpoint.as_ref()) else {
+            return Err(ParticipantError::state(if self.fluid.is_none() {
+                "configure has not been called"
+            } else {
+                "read_checkpoint without write_checkpoint"
+            }));
+        };
+        // A deferred pass that is still pending wrote nothing of the state
+        // but the wall patch: dropping it puts the checkpoint back without
+        // a copy. Otherwise the copy (`set_state` drops a pending step too).
+        if !fluid.drop_pending_to(ck) {
+            fluid.set_state(ck.clone()).map_err(numerical)?;
+        }
         fluid.expect_repeat();
         self.busy.checkpoint_s += t0.elapsed().as_secs_f64();
         Ok(())
@@ -220,6 +226,9 @@ impl Participant for FluidParticipant {
 
     fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
         let t0 = Instant::now();
+        // A deferred pass not dropped by `read_checkpoint` nor committed is
+        // completed first (the next window's advance starts from its end).
+        self.settled()?;
         let pool = self.threads.take();
         let out = match self.fluid.as_mut() {
             None => Err(ParticipantError::state("configure has not been called")),

@@ -268,6 +268,8 @@ struct Scratch {
 struct Pending {
     dt: f64,
     iterations: u32,
+    /// The step started by reordering the state (by cell).
+    reordered: bool,
     /// The time the step ends at, if not `t + dt` (the last step of
     /// [`Fluid::advance_steps`] lands on `t_end` exactly).
     t_end: Option<f64>,
@@ -655,6 +657,31 @@ impl Fluid {
         self.step_stages(dt, patch_end, false)
     }
 
+    /// Drop a pending step and put back `ck`, the state it started from,
+    /// without copying the state: a pending step that did not reorder the
+    /// particles has written nothing of the state but the wall patch's
+    /// displacement and velocity (the rest waits for the correction), so
+    /// only those are copied back, and the solver's index of the state
+    /// stays valid. Returns false, having changed nothing, unless a step
+    /// is pending from `ck`'s step and time (the caller then uses
+    /// [`Fluid::set_state`]). `ck` must be a copy of this state taken
+    /// before the pending step (the participant's checkpoint).
+    pub fn drop_pending_to(&mut self, ck: &FluidState) -> bool {
+        let s = &self.state;
+        let from_ck = matches!(self.scratch.pending, Some(pd) if !pd.reordered)
+            && s.step == ck.step
+            && s.t.to_bits() == ck.t.to_bits()
+            && s.patch_disp.len() == ck.patch_disp.len()
+            && s.patch_vel.len() == ck.patch_vel.len();
+        if !from_ck {
+            return false;
+        }
+        self.scratch.pending = None;
+        self.state.patch_disp.copy_from_slice(&ck.patch_disp);
+        self.state.patch_vel.copy_from_slice(&ck.patch_vel);
+        true
+    }
+
     /// Is a step pending ([`Fluid::advance_to_pending`])?
     pub fn has_pending(&self) -> bool {
         self.scratch.pending.is_some()
@@ -714,7 +741,9 @@ impl Fluid {
             self.state.patch_vel.copy_from_slice(v);
         }
         let t0 = Instant::now();
-        if self.params.reorder > 0 && self.state.step.is_multiple_of(self.params.reorder as u64) {
+        let reordered =
+            self.params.reorder > 0 && self.state.step.is_multiple_of(self.params.reorder as u64);
+        if reordered {
             self.reorder();
         }
         self.ensure_index();
@@ -1320,6 +1349,7 @@ impl Fluid {
         sc.pending = Some(Pending {
             dt,
             iterations: res.iterations,
+            reordered,
             t_end: None,
         });
         Ok(st)
@@ -1331,6 +1361,7 @@ impl Fluid {
             dt,
             iterations,
             t_end,
+            ..
         } = pd;
         let p = &self.params;
         let dim = p.dim;

@@ -1017,70 +1017,72 @@ fn a_repeat_with_changed_parameters_is_a_full_pass() {
 /// `read_checkpoint` drops the pending correction, and `commit` (or any
 /// other call, here `save_state`) completes the accepted one. Against the
 /// same calls without deferral, every pass's pressures, the commit's
-/// probes, next step and energies, and the whole state after two windows
-/// are the same bit for bit.
+/// probes, next step and energies, and the whole state after four windows
+/// (the third completed by the fourth's `advance`) are the same bit for
+/// bit.
 #[test]
 fn deferred_passes_change_no_bit() {
-    let run = |defer: bool| {
-        let (mut p, n) = flex_participant();
-        let mut pressures = Vec::new();
-        p.write_checkpoint().unwrap();
-        let mut last = None;
-        for (k, d) in [-0.002, -0.0021, -0.00211].into_iter().enumerate() {
-            if k > 0 {
-                p.read_checkpoint().unwrap();
+    // Windows of 20 fluid steps (0.01 s) and of one (5e-4 s: a discarded
+    // pending step is then dropped without copying the checkpoint back).
+    for w in [0.01, 5e-4] {
+        let run = |defer: bool| {
+            let (mut p, n) = flex_participant();
+            let req = |k: u64, d: f64| {
+                let mut r = push_wall(n, d);
+                (r.window, r.t, r.dt, r.defer) = (k, w * k as f64, w, defer);
+                r
+            };
+            let bits = |r: &proto::AdvanceReply| -> Vec<u64> {
+                r.fields[0].values.iter().map(|v| v.to_bits()).collect()
+            };
+            let mut pressures = Vec::new();
+            // Window 0 plainly; window 1 as an implicit window of three
+            // iterates (window 0's first step reorders the particles).
+            p.advance(&req(0, -0.001)).unwrap();
+            p.write_checkpoint().unwrap();
+            let mut last = None;
+            for (k, d) in [-0.002, -0.0021, -0.00211].into_iter().enumerate() {
+                if k > 0 {
+                    p.read_checkpoint().unwrap();
+                }
+                let mut r = req(1, d);
+                r.iteration = k as u32;
+                let r = p.advance(&r).unwrap();
+                if defer {
+                    assert!(r.probes.is_empty() && r.dt_next == 0.0);
+                }
+                pressures.push(bits(&r));
+                last = Some(r);
             }
-            let mut req = push_wall(n, d);
-            req.iteration = k as u32;
-            req.defer = defer;
-            let r = p.advance(&req).unwrap();
-            if defer {
-                assert!(r.probes.is_empty() && r.dt_next == 0.0);
-            }
-            pressures.push(
-                r.fields[0]
-                    .values
-                    .iter()
-                    .map(|v| v.to_bits())
-                    .collect::<Vec<_>>(),
+            let end = if defer {
+                p.commit().unwrap()
+            } else {
+                last.unwrap()
+            };
+            let stat_bits = |name: &str| stat(&end, name).to_bits();
+            let closing = (
+                end.probes.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                end.dt_next.to_bits(),
+                stat_bits("kinetic_energy"),
+                stat_bits("potential_energy"),
             );
-            last = Some(r);
-        }
-        let end = if defer {
-            p.commit().unwrap()
-        } else {
-            last.unwrap()
+            // Window 2 deferred and completed by window 3's `advance` (no
+            // commit between them), window 3 by `save_state`.
+            p.write_checkpoint().unwrap();
+            for k in [2u64, 3] {
+                pressures.push(bits(&p.advance(&req(k, -0.003)).unwrap()));
+            }
+            let state = p.save_state().unwrap();
+            (pressures, closing, state)
         };
-        let stat_bits = |name: &str| stat(&end, name).to_bits();
-        let closing = (
-            end.probes.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-            end.dt_next.to_bits(),
-            stat_bits("kinetic_energy"),
-            stat_bits("potential_energy"),
+        let (a, b) = (run(false), run(true));
+        assert_eq!(a.0, b.0, "window {w} s: interface pressures of the passes");
+        assert_eq!(
+            a.1, b.1,
+            "window {w} s: probes, next step and energies at the window's end"
         );
-        // A second window, deferred and completed by `save_state`.
-        p.write_checkpoint().unwrap();
-        let mut req = push_wall(n, -0.003);
-        req.window = 1;
-        req.t = 0.01;
-        req.defer = defer;
-        pressures.push(
-            p.advance(&req).unwrap().fields[0]
-                .values
-                .iter()
-                .map(|v| v.to_bits())
-                .collect(),
-        );
-        let state = p.save_state().unwrap();
-        (pressures, closing, state)
-    };
-    let (a, b) = (run(false), run(true));
-    assert_eq!(a.0, b.0, "interface pressures of the passes");
-    assert_eq!(
-        a.1, b.1,
-        "probes, next step and energies at the window's end"
-    );
-    assert!(a.2 == b.2, "state after the second window");
+        assert!(a.2 == b.2, "window {w} s: state after the last window");
+    }
 }
 
 /// The library side: `advance_to_pending` then `finish_pending` is
