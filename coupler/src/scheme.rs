@@ -118,6 +118,9 @@ struct Side {
     can_defer: bool,
     /// A deferred pass waits for `commit`.
     deferred: bool,
+    /// Wall time of the `commit` calls, s, and their count.
+    commit_s: f64,
+    commit_calls: u64,
     /// Wall time of this process's calls to the participant, s, and their count.
     advance_s: f64,
     advance_calls: u64,
@@ -220,6 +223,8 @@ fn configure(
         stats: Vec::new(),
         can_defer,
         deferred: false,
+        commit_s: 0.0,
+        commit_calls: 0,
         advance_s: 0.0,
         advance_calls: 0,
         checkpoint_s: 0.0,
@@ -638,7 +643,8 @@ impl Coupling {
         }
         let t0 = std::time::Instant::now();
         let reply = side.p.commit();
-        side.advance_s += t0.elapsed().as_secs_f64();
+        side.commit_s += t0.elapsed().as_secs_f64();
+        side.commit_calls += 1;
         let reply = reply.map_err(side.err("commit", window, t))?;
         side.deferred = false;
         let pass = std::mem::take(&mut side.stats);
@@ -921,13 +927,10 @@ impl Coupling {
         Ok(())
     }
 
+    /// One implicit window. The fluid's last pass is the accepted one: it is
+    /// committed (completed, if deferred) before anything is accepted, so a
+    /// failing commit leaves the coupler at the window's start.
     fn implicit(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
-        self.implicit_passes(dt, report)?;
-        // The accepted pass is the fluid's last one: complete it.
-        self.commit_fluid()
-    }
-
-    fn implicit_passes(&mut self, dt: f64, report: &mut WindowReport) -> Result<(), CouplingError> {
         let n = self.d.len();
         let defer = self.cfg.defer_fluid;
         // The structure's checkpoint waits until the window turns out wet.
@@ -951,6 +954,7 @@ impl Coupling {
                 if self.can_skip() {
                     report.skipped_structure = true;
                     report.iterations = 1;
+                    self.commit_fluid()?;
                     self.end_window();
                     return Ok(());
                 }
@@ -988,6 +992,7 @@ impl Coupling {
             if k >= self.cfg.min_iterations && converged {
                 report.iterations = k;
                 report.residual = rel;
+                self.commit_fluid()?;
                 self.end_window();
                 self.accept(d, v);
                 self.structure_t = self.t + dt;
@@ -1034,6 +1039,7 @@ impl Coupling {
                     residual = report.residual,
                     "coupling reached max_iterations; the iterate with the smallest residual accepted"
                 );
+                self.commit_fluid()?;
                 self.end_window();
                 self.accept(d, v);
                 self.structure_t = self.t + dt;
@@ -1141,6 +1147,10 @@ impl Coupling {
             m.insert(format!("{r}_advance_calls_s"), side.advance_s.into());
             m.insert(format!("{r}_advance_calls"), side.advance_calls.into());
             m.insert(format!("{r}_checkpoint_calls_s"), side.checkpoint_s.into());
+            if side.commit_calls > 0 {
+                m.insert(format!("{r}_commit_calls_s"), side.commit_s.into());
+                m.insert(format!("{r}_commit_calls"), side.commit_calls.into());
+            }
             m.insert(
                 format!("{r}_checkpoint_calls"),
                 side.checkpoint_calls.into(),

@@ -249,10 +249,20 @@ impl Participant for FluidParticipant {
 
     fn commit(&mut self) -> Result<AdvanceReply, ParticipantError> {
         let t0 = Instant::now();
-        let fluid = self.settled()?;
-        let probes = fluid.probe_values();
-        let (ke, pe) = energies(fluid);
-        let dt_next = fluid.dt_allowed();
+        self.settled()?;
+        let pool = self.threads.take();
+        let out = match self.fluid.as_mut() {
+            None => Err(ParticipantError::state("configure has not been called")),
+            Some(fluid) => {
+                let end = |f: &mut Fluid| (f.probe_values(), energies(f), f.dt_allowed());
+                Ok(match &pool {
+                    Some(p) => p.install(|| end(fluid)),
+                    None => end(fluid),
+                })
+            }
+        };
+        self.threads = pool;
+        let (probes, (ke, pe), dt_next) = out?;
         self.busy.commit_s += t0.elapsed().as_secs_f64();
         Ok(AdvanceReply {
             version: PROTOCOL_VERSION,

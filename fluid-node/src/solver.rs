@@ -1341,8 +1341,19 @@ impl Fluid {
         }
 
         st.time_correct = t4.elapsed().as_secs_f64();
+        // A non-finite pressure stops the step here, deferred or not (the
+        // correction's checks would name the same particle).
+        if let Some(i) = sc.p_new.par_iter().position_first(|v| !v.is_finite()) {
+            return Err(FluidError::NonFinite {
+                step: state.step + 1,
+                t: state.t + dt,
+                particle: state.id[i],
+                what: "pressure",
+            });
+        }
         // Kept for a repeat of this step (the correction does not change
-        // what it reads).
+        // what it reads). Here, not after the checks, so that a deferred
+        // pass that is thrown away keeps it too.
         if sc.repeat_from.is_some() {
             keep_warm_start(sc, state, dt, p.extrapolate_warm_start);
         }
