@@ -563,21 +563,10 @@ impl Coupling {
         }
     }
 
-    fn advance_side(
-        side: &mut Side,
-        window: u64,
-        iteration: u32,
-        t: f64,
-        dt: f64,
-        fields: Vec<Field>,
-    ) -> Result<AdvanceReply, CouplingError> {
-        Self::advance_side_deferred(side, window, iteration, t, dt, fields, false)
-    }
-
-    /// [`Coupling::advance_side`], deferred (`Advance::defer`) if `defer`
-    /// and the side offers it: the reply then carries the fields only, and
+    /// One `advance` of `side`, deferred (`Advance::defer`) if `defer` and
+    /// the side offers it: the reply then carries the fields only, and
     /// [`Coupling::commit_fluid`] gets the rest once the pass is accepted.
-    fn advance_side_deferred(
+    fn advance_side(
         side: &mut Side,
         window: u64,
         iteration: u32,
@@ -602,15 +591,14 @@ impl Coupling {
         side.advance_calls += 1;
         let reply = reply.map_err(side.err("advance", window, t))?;
         side.deferred = defer;
-        if defer {
-            side.stats.clone_from(&reply.stats);
-            return Ok(reply);
+        side.stats.clone_from(&reply.stats);
+        if !defer {
+            Self::take_reply(side, window, &reply)?;
         }
-        Self::take_reply(side, window, &reply)?;
         Ok(reply)
     }
 
-    /// Keep a reply's probes, stats and next step.
+    /// Keep a reply's probes and next step.
     fn take_reply(side: &mut Side, window: u64, reply: &AdvanceReply) -> Result<(), CouplingError> {
         if reply.probes.len() != side.probes.len() {
             return Err(CouplingError::Reply {
@@ -624,7 +612,6 @@ impl Coupling {
             });
         }
         side.probes.clone_from(&reply.probes);
-        side.stats.clone_from(&reply.stats);
         if reply.dt_next.is_finite() && reply.dt_next > 0.0 {
             side.dt_next = reply.dt_next;
         }
@@ -647,16 +634,13 @@ impl Coupling {
         side.commit_calls += 1;
         let reply = reply.map_err(side.err("commit", window, t))?;
         side.deferred = false;
-        let pass = std::mem::take(&mut side.stats);
         Self::take_reply(side, window, &reply)?;
-        let mut stats = pass;
-        for (k, v) in std::mem::take(&mut side.stats) {
-            match stats.iter_mut().find(|(n, _)| *n == k) {
+        for (k, v) in reply.stats {
+            match side.stats.iter_mut().find(|(n, _)| *n == k) {
                 Some(e) => e.1 = v,
-                None => stats.push((k, v)),
+                None => side.stats.push((k, v)),
             }
         }
-        side.stats = stats;
         Ok(())
     }
 
@@ -679,7 +663,7 @@ impl Coupling {
         map.nodes_to_particles(disp, &mut pd)?;
         map.nodes_to_particles(vel, &mut pv)?;
         self.mapping_s += t0.elapsed().as_secs_f64();
-        let reply = Self::advance_side_deferred(
+        let reply = Self::advance_side(
             f,
             window,
             iteration,
@@ -727,7 +711,7 @@ impl Coupling {
         } else {
             vec![]
         };
-        let reply = Self::advance_side(s, window, iteration, t, dt, fields)?;
+        let reply = Self::advance_side(s, window, iteration, t, dt, fields, false)?;
         if self.map.is_none() {
             return Ok((vec![0.0; n], vec![0.0; n]));
         }
@@ -784,12 +768,20 @@ impl Coupling {
         }
         if !self.is_coupled() {
             if let Some(f) = self.fluid.as_mut() {
-                Self::advance_side(f, window, 0, t, dt, vec![])?;
+                Self::advance_side(f, window, 0, t, dt, vec![], false)?;
             }
             if let Some(s) = self.structure.as_mut() {
                 // A structure alone: its scene loads only (zero interface force).
                 let zero = vec![0.0; 3 * s.reply.mesh.len()];
-                Self::advance_side(s, window, 0, t, dt, vec![Field::new("force", 3, zero)])?;
+                Self::advance_side(
+                    s,
+                    window,
+                    0,
+                    t,
+                    dt,
+                    vec![Field::new("force", 3, zero)],
+                    false,
+                )?;
             }
         } else {
             match self.cfg.scheme {
@@ -890,6 +882,7 @@ impl Coupling {
                 ts,
                 t - ts,
                 vec![Field::new("force", 3, vec![0.0; n])],
+                false,
             )?;
         }
         self.structure_t = t;

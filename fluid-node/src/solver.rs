@@ -1543,11 +1543,8 @@ impl Fluid {
 
     fn check(&self, step: u64, t: f64) -> Result<(), FluidError> {
         let s = &self.state;
-        let (pos, vel, pres) = (
-            &self.scratch.pos_new,
-            &self.scratch.vel_new,
-            &self.scratch.p_new,
-        );
+        // Pressures were checked when the step solved them (stage A).
+        let (pos, vel) = (&self.scratch.pos_new, &self.scratch.vel_new);
         let p = &self.params;
         let dim = p.dim;
         let up = dim - 1;
@@ -1564,11 +1561,11 @@ impl Fluid {
         }
         let bad = (0..s.pos.len()).into_par_iter().find_first(|&i| {
             if s.kind[i] != Kind::Fluid {
-                return !(pres[i].is_finite());
+                return false;
             }
             let x = pos[i];
             let v = vel[i];
-            if !(x.iter().chain(v.iter()).all(|c| c.is_finite()) && pres[i].is_finite()) {
+            if !x.iter().chain(v.iter()).all(|c| c.is_finite()) {
                 return true;
             }
             // A particle that was already out (over the rim of the open
@@ -1579,14 +1576,6 @@ impl Fluid {
         if let Some(i) = bad {
             let x = pos[i];
             let id = s.id[i];
-            if !pres[i].is_finite() {
-                return Err(FluidError::NonFinite {
-                    step,
-                    t,
-                    particle: id,
-                    what: "pressure",
-                });
-            }
             if !x.iter().all(|c| c.is_finite()) {
                 return Err(FluidError::NonFinite {
                     step,

@@ -1103,7 +1103,8 @@ fn a_pending_step_completes_or_is_dropped() {
     b.set_state(kept).unwrap();
     assert!(!b.has_pending(), "set_state drops the pending step");
     b.advance_to_pending(0.005, None, |_| {}).unwrap();
-    assert!(b.finish_pending().unwrap() >= 0.0);
+    b.finish_pending().unwrap();
+    assert!(!b.has_pending());
     let bits = |f: &Fluid| -> Vec<u64> {
         let s = f.state();
         s.pos
