@@ -8,7 +8,10 @@
 //! within 0.1 s after the impact. With a low-pass column (`filter_hz`) the
 //! filtered first peak is the largest filtered value in the same span: the
 //! raw peak of a spike depends on how often it is sampled (every 1e-4 s
-//! step or every 1e-3 s window), the filtered one much less.
+//! step or every 1e-3 s window), the filtered one much less. The pressure
+//! impulse of the impact is ∫ p dt over the same span (from the row before
+//! the impact): on this incompressible impact it depends far less on the
+//! time step than either peak (`docs/RESULTS-LOG.md`, session 16).
 
 use crate::plots::{line_plot, run_probes, Csv, PlotError};
 use scene::ProbeKind;
@@ -24,6 +27,8 @@ pub struct RunFigures {
     pub first_peak: Option<(f64, f64)>,
     /// Largest value of `<probe>_filtered` in the first peak's span.
     pub first_peak_filtered: Option<(f64, f64)>,
+    /// ∫ p dt over the first peak's span, Pa·s.
+    pub first_impulse: Option<f64>,
     /// The first peaks at the run's other pressure probes, in scene order.
     pub other_pressure: Vec<ProbePeak>,
     pub max_deflection: Option<(String, f64, f64)>,
@@ -31,7 +36,7 @@ pub struct RunFigures {
     pub wall_time_s: Option<f64>,
 }
 
-pub use scene::output::{first_peak, peak_in_span};
+pub use scene::output::{first_peak, impulse_in_span, peak_in_span};
 
 /// The impact and first peaks at one pressure probe (the rule of the table).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -42,6 +47,8 @@ pub struct ProbePeak {
     pub first_peak: Option<(f64, f64)>,
     /// (time, value) of the largest `<probe>_filtered` in the same span.
     pub first_peak_filtered: Option<(f64, f64)>,
+    /// ∫ p dt over the same span, Pa·s.
+    pub impulse: Option<f64>,
 }
 
 fn probe_peak(csv: &Csv, name: &str) -> ProbePeak {
@@ -49,9 +56,11 @@ fn probe_peak(csv: &Csv, name: &str) -> ProbePeak {
         name: name.to_string(),
         ..Default::default()
     };
-    if let Some((t0, peak)) = csv.series(name).and_then(|s| first_peak(&s)) {
+    let series = csv.series(name);
+    if let Some((t0, peak)) = series.as_deref().and_then(first_peak) {
         pk.impact_time = Some(t0);
         pk.first_peak = Some(peak);
+        pk.impulse = series.as_deref().and_then(|s| impulse_in_span(s, t0));
         pk.first_peak_filtered = csv
             .series(&format!("{name}_filtered"))
             .and_then(|fs| peak_in_span(&fs, t0));
@@ -93,6 +102,7 @@ pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
         f.impact_time = pk.impact_time;
         f.first_peak = pk.first_peak;
         f.first_peak_filtered = pk.first_peak_filtered;
+        f.first_impulse = pk.impulse;
     }
     f.other_pressure = pressure
         .iter()
@@ -164,6 +174,18 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
                 (pb.1 / pa.1 - 1.0) * 100.0
             );
         }
+    }
+    if a.first_impulse.is_some() || b.first_impulse.is_some() {
+        let imp = |f: &RunFigures| opt(f.first_impulse, |v| format!("{v:.1} Pa·s"));
+        let mut cb = imp(b);
+        if let (Some(ia), Some(ib)) = (a.first_impulse, b.first_impulse) {
+            let _ = write!(cb, " ({:+.1} %)", (ib / ia - 1.0) * 100.0);
+        }
+        let _ = writeln!(
+            s,
+            "| pressure impulse of the first impact (∫p dt, B against A) | {} | {cb} | – |",
+            imp(a)
+        );
     }
     let peak_t = |f: &RunFigures| opt(f.first_peak.map(|p| p.0), |v| format!("{v:.3} s"));
     let _ = writeln!(
@@ -239,7 +261,7 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
     );
     let wt = |f: &RunFigures| opt(f.wall_time_s, |v| format!("{v:.1} s"));
     let _ = writeln!(s, "| wall time | {} | {} | – |", wt(a), wt(b));
-    s.push_str("\nImpact: first probe row with p above 5 % of the run's maximum, clamped to [50, 500] Pa; first peak: the largest p within 0.1 s after it (filtered: the largest low-pass value in the same span).\n");
+    s.push_str("\nImpact: first probe row with p above 5 % of the run's maximum, clamped to [50, 500] Pa; first peak: the largest p within 0.1 s after it (filtered: the largest low-pass value in the same span); impulse: ∫p dt over that span, trapezoid rule from the row before the impact.\n");
     s
 }
 
@@ -256,7 +278,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
     };
     std::fs::create_dir_all(out).map_err(werr)?;
     std::fs::write(out.join("compare.md"), &md).map_err(werr)?;
-    let mut csv = String::from("run,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa,max_deflection_m,max_deflection_probe,max_deflection_t_s\n");
+    let mut csv = String::from("run,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa,max_deflection_m,max_deflection_probe,max_deflection_t_s,first_impulse_pa_s\n");
     for f in [&fa, &fb] {
         let (dn, dt, dv) = f
             .max_deflection
@@ -264,7 +286,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
             .unwrap_or_else(|| (String::new(), f64::NAN, f64::NAN));
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{}",
             f.label,
             f.impact_time.unwrap_or(f64::NAN),
             f.first_peak.map_or(f64::NAN, |p| p.0),
@@ -273,24 +295,26 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
             f.first_peak_filtered.map_or(f64::NAN, |p| p.1),
             dv,
             dn,
-            dt
+            dt,
+            f.first_impulse.unwrap_or(f64::NAN)
         );
     }
     std::fs::write(out.join("compare.csv"), csv).map_err(werr)?;
     // Every pressure probe of both runs, one row each.
-    let mut pcsv = String::from("run,probe,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa\n");
+    let mut pcsv = String::from("run,probe,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa,impulse_pa_s\n");
     for f in [&fa, &fb] {
         let first = f.pressure_probe.as_ref().map(|p| ProbePeak {
             name: p.clone(),
             impact_time: f.impact_time,
             first_peak: f.first_peak,
             first_peak_filtered: f.first_peak_filtered,
+            impulse: f.first_impulse,
         });
         for pk in first.iter().chain(&f.other_pressure) {
             let nan = f64::NAN;
             let _ = writeln!(
                 pcsv,
-                "{},{},{},{},{},{},{}",
+                "{},{},{},{},{},{},{},{}",
                 f.label,
                 pk.name,
                 pk.impact_time.unwrap_or(nan),
@@ -298,6 +322,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
                 pk.first_peak.map_or(nan, |p| p.1),
                 pk.first_peak_filtered.map_or(nan, |p| p.0),
                 pk.first_peak_filtered.map_or(nan, |p| p.1),
+                pk.impulse.unwrap_or(nan),
             );
         }
     }
@@ -415,7 +440,17 @@ mod tests {
         assert_eq!(pk.name, "P10");
         assert_eq!(pk.first_peak.map(|p| p.1), Some(8e3));
         assert_eq!(pk.first_peak_filtered.map(|p| p.1), Some(4e3));
+        // Impulses, trapezoid rule over 1 ms rows: P holds 1e4 Pa on three
+        // rows (3 ms in all), P10 8e3 Pa on two (2 ms).
+        let near = |v: Option<f64>, x: f64| v.is_some_and(|v| (v - x).abs() < 1e-9);
+        assert!(near(a.first_impulse, 30.0), "{:?}", a.first_impulse);
+        assert!(near(pk.impulse, 16.0), "{:?}", pk.impulse);
+        assert!(near(b.other_pressure[0].impulse, 12.0));
         let t = table(&a, &b);
+        assert!(
+            t.contains("| pressure impulse of the first impact (∫p dt, B against A) | 30.0 Pa·s | 30.0 Pa·s (+0.0 %) | – |"),
+            "{t}"
+        );
         assert!(
             t.contains("| first peak at P10, raw / filtered (B against A) | 8000 / 4000 Pa | 6000 / 3000 Pa (-25.0 % / -25.0 %) | – |"),
             "{t}"

@@ -754,7 +754,7 @@ fn spread(v: &[f64]) -> Option<(f64, f64, f64)> {
 /// (far below anything a result should feel), to measure how much the
 /// impact figures of one run are worth: first impact time, first pressure
 /// peak at the scene's pressure probe (raw and filtered, the rule of
-/// `coupler compare`), largest deflection. Writes `bench-ensemble.{md,csv}`
+/// `coupler compare`), its pressure impulse, largest deflection. Writes `bench-ensemble.{md,csv}`
 /// and every member's outputs (`caseNN/`).
 pub fn ensemble(
     scene: &Path,
@@ -797,10 +797,12 @@ pub fn ensemble(
         "at (s)",
         "filtered first peak (Pa)",
         "at (s)",
+        "impulse (Pa·s)",
         "largest deflection (m)",
         "wall (s)",
     ]);
-    let (mut impact, mut raw, mut filt, mut defl) = (vec![], vec![], vec![], vec![]);
+    let (mut impact, mut raw, mut filt, mut imp, mut defl) =
+        (vec![], vec![], vec![], vec![], vec![]);
     let mut md = String::new();
     for k in 0..members {
         let set: Vec<String> = extra.iter().cloned().chain(ensemble_set(g, k)).collect();
@@ -826,10 +828,12 @@ pub fn ensemble(
         let (tf, pf) = fig
             .and_then(|f| f.first_peak_filtered)
             .unwrap_or((f64::NAN, f64::NAN));
+        let ip = fig.and_then(|f| f.first_impulse).unwrap_or(f64::NAN);
         if o.ok {
             impact.push(ti);
             raw.push(p);
             filt.push(pf);
+            imp.push(ip);
             defl.push(o.max_deflection);
         }
         let change = if k == 0 {
@@ -846,11 +850,12 @@ pub fn ensemble(
             fmt_f(tp, 4),
             fmt_f(pf, 0),
             fmt_f(tf, 4),
+            fmt_f(ip, 1),
             fmt_e(o.max_deflection),
             fmt_f(o.wall_s, 1),
         ]);
         // Rewritten after every member, so a run stopped early keeps its rows.
-        md = write_ensemble(out, scene, &t, &[&impact, &raw, &filt, &defl])?;
+        md = write_ensemble(out, scene, &t, &[&impact, &raw, &filt, &imp, &defl])?;
     }
     Ok(md)
 }
@@ -859,7 +864,7 @@ fn write_ensemble(
     out: &Path,
     scene: &Path,
     t: &Table,
-    series: &[&[f64]; 4],
+    series: &[&[f64]; 5],
 ) -> Result<String, PlotError> {
     let mut md = format!(
         "### Ensemble: {} (gravity changed by the stated fraction; everything else as given)\n\n",
@@ -868,13 +873,15 @@ fn write_ensemble(
     md.push_str(&t.md);
     md.push_str("\n| over the completed members | members | median | min | max | (max − min) / median |\n|---|---|---|---|---|---|\n");
     let f0 = |x: f64| fmt_f(x, 0);
+    let f1 = |x: f64| fmt_f(x, 1);
     let f4 = |x: f64| fmt_f(x, 4);
     type Fmt<'a> = &'a dyn Fn(f64) -> String;
-    let rows: [(&str, &[f64], Fmt); 4] = [
+    let rows: [(&str, &[f64], Fmt); 5] = [
         ("first impact (s)", series[0], &f4),
         ("first peak (Pa)", series[1], &f0),
         ("filtered first peak (Pa)", series[2], &f0),
-        ("largest deflection (m)", series[3], &fmt_e),
+        ("impulse of the first impact (Pa·s)", series[3], &f1),
+        ("largest deflection (m)", series[4], &fmt_e),
     ];
     for (name, v, fmt) in rows {
         let n = v.iter().filter(|x| x.is_finite()).count();

@@ -220,9 +220,61 @@ pub fn peak_in_span(series: &[(f64, f64)], t0: f64) -> Option<(f64, f64)> {
         })
 }
 
+/// The pressure impulse of the first impact: ∫ p dt in Pa·s, by the
+/// trapezoid rule over the rows from the last one before `t0` (the impact
+/// row of [`first_peak`]) to the last one within `t0 + 0.1 s` (its span;
+/// what the probe read below the impact threshold before that row is left
+/// out).
+/// Unlike the peak, which on an incompressible impact grows as the step
+/// shrinks, the impulse is what the impact transmits (pressure-impulse
+/// theory, Cooker & Peregrine 1995). `None` when the rows stop before the
+/// span ends or a value in it is not finite.
+pub fn impulse_in_span(series: &[(f64, f64)], t0: f64) -> Option<f64> {
+    let end = t0 + 0.1;
+    let i0 = series.iter().position(|s| s.0 >= t0)?;
+    // The span must be covered: a row at its end or later.
+    if !series.last().is_some_and(|s| s.0 >= end - 1e-9) {
+        return None;
+    }
+    let mut sum = 0.0;
+    for w in series[i0.saturating_sub(1)..].windows(2) {
+        let ((ta, pa), (tb, pb)) = (w[0], w[1]);
+        if tb > end {
+            break;
+        }
+        if !(pa.is_finite() && pb.is_finite()) {
+            return None;
+        }
+        sum += 0.5 * (pa + pb) * (tb - ta);
+    }
+    Some(sum)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn impulse_of_a_triangle_and_of_a_run_that_stops_early() {
+        // p rises from 0 at t = 0.5 to 1000 Pa at 0.55 and falls back to 0
+        // at 0.6: 0.5 × 0.1 s × 1000 Pa = 50 Pa·s, at any row spacing that
+        // has a row at the kinks and a zero row before the impact row.
+        for n in [20usize, 200] {
+            let h = 1.0 / n as f64;
+            let s: Vec<(f64, f64)> = (0..=n)
+                .map(|i| {
+                    let t = i as f64 * h;
+                    (t, (1000.0 - 20_000.0 * (t - 0.55).abs()).max(0.0))
+                })
+                .collect();
+            let (t0, _) = first_peak(&s).expect("impact");
+            let imp = impulse_in_span(&s, t0).expect("covered");
+            assert!((imp - 50.0).abs() < 1e-9, "n = {n}: {imp}");
+        }
+        // Stopped at 0.62 s, before the span (impact + 0.1 s) is over.
+        let s: Vec<(f64, f64)> = (0..=62).map(|i| (i as f64 * 0.01, 100.0)).collect();
+        assert_eq!(impulse_in_span(&s, 0.55), None);
+    }
 
     #[test]
     fn stats_track_extremes_and_mean() {
