@@ -10,8 +10,9 @@
 //! raw peak of a spike depends on how often it is sampled (every 1e-4 s
 //! step or every 1e-3 s window), the filtered one much less. The pressure
 //! impulse of the impact is ∫ p dt over the same span (from the row before
-//! the impact): on this incompressible impact it depends far less on the
-//! time step than either peak (`docs/RESULTS-LOG.md`, session 16).
+//! the impact): what the impact gives the wall, not how sharp it is. On the
+//! 3D dam break it moves with the time step about as much as the filtered
+//! peak does (`docs/RESULTS-LOG.md`, session 16).
 
 use crate::plots::{line_plot, run_probes, Csv, PlotError};
 use scene::ProbeKind;

@@ -225,10 +225,10 @@ pub fn peak_in_span(series: &[(f64, f64)], t0: f64) -> Option<(f64, f64)> {
 /// row of [`first_peak`]) to the last one within `t0 + 0.1 s` (its span;
 /// what the probe read below the impact threshold before that row is left
 /// out).
-/// Unlike the peak, which on an incompressible impact grows as the step
-/// shrinks, the impulse is what the impact transmits (pressure-impulse
-/// theory, Cooker & Peregrine 1995). `None` when the rows stop before the
-/// span ends or a value in it is not finite.
+/// The impulse is what the impact gives the wall, the quantity of
+/// pressure-impulse theory (Cooker & Peregrine 1995, J. Fluid Mech. 297,
+/// 193–214). `None` when the rows stop before the span ends or a value in
+/// it is not finite.
 pub fn impulse_in_span(series: &[(f64, f64)], t0: f64) -> Option<f64> {
     let end = t0 + 0.1;
     let i0 = series.iter().position(|s| s.0 >= t0)?;
