@@ -177,15 +177,16 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
         }
     }
     if a.first_impulse.is_some() || b.first_impulse.is_some() {
-        let imp = |f: &RunFigures| opt(f.first_impulse, |v| format!("{v:.1} Pa·s"));
-        let mut cb = imp(b);
+        let impulse = |f: &RunFigures| opt(f.first_impulse, |v| format!("{v:.1} Pa·s"));
+        let mut cb = impulse(b);
         if let (Some(ia), Some(ib)) = (a.first_impulse, b.first_impulse) {
             let _ = write!(cb, " ({:+.1} %)", (ib / ia - 1.0) * 100.0);
         }
         let _ = writeln!(
             s,
-            "| pressure impulse of the first impact (∫p dt, B against A) | {} | {cb} | – |",
-            imp(a)
+            "| pressure impulse of the first impact at {} (∫p dt, B against A) | {} | {cb} | – |",
+            a.pressure_probe.as_deref().unwrap_or("P"),
+            impulse(a)
         );
     }
     let peak_t = |f: &RunFigures| opt(f.first_peak.map(|p| p.0), |v| format!("{v:.3} s"));
@@ -408,7 +409,7 @@ mod tests {
     /// against A, when both runs have it.
     #[test]
     fn other_pressure_probes_are_compared() {
-        let mk = |name: &str, high: f64| {
+        let mk = |name: &str, high: f64, low: f64| {
             let dir =
                 std::env::temp_dir().join(format!("compare-probes-{name}-{}", std::process::id()));
             std::fs::create_dir_all(&dir).unwrap();
@@ -421,7 +422,7 @@ mod tests {
             let mut csv = String::from("t,P,P10,P10_filtered\n");
             for i in 0..1000 {
                 let t = i as f64 * 1e-3;
-                let p = if (600..603).contains(&i) { 1e4 } else { 0.0 };
+                let p = if (600..603).contains(&i) { low } else { 0.0 };
                 let q = if (610..612).contains(&i) { high } else { 0.0 };
                 let qf = if (610..620).contains(&i) {
                     0.5 * high
@@ -433,7 +434,7 @@ mod tests {
             std::fs::write(dir.join("probes.csv"), csv).unwrap();
             dir
         };
-        let (da, db) = (mk("a", 8e3), mk("b", 6e3));
+        let (da, db) = (mk("a", 8e3, 1e4), mk("b", 6e3, 5e3));
         let (a, b) = (figures(&da).unwrap(), figures(&db).unwrap());
         assert_eq!(a.pressure_probe.as_deref(), Some("P"));
         assert_eq!(a.other_pressure.len(), 1);
@@ -441,15 +442,15 @@ mod tests {
         assert_eq!(pk.name, "P10");
         assert_eq!(pk.first_peak.map(|p| p.1), Some(8e3));
         assert_eq!(pk.first_peak_filtered.map(|p| p.1), Some(4e3));
-        // Impulses, trapezoid rule over 1 ms rows: P holds 1e4 Pa on three
-        // rows (3 ms in all), P10 8e3 Pa on two (2 ms).
+        // Impulses, trapezoid rule over 1 ms rows: P holds 1e4 Pa (B: 5e3)
+        // on three rows (3 ms in all), P10 8e3 Pa (B: 6e3) on two (2 ms).
         let near = |v: Option<f64>, x: f64| v.is_some_and(|v| (v - x).abs() < 1e-9);
         assert!(near(a.first_impulse, 30.0), "{:?}", a.first_impulse);
         assert!(near(pk.impulse, 16.0), "{:?}", pk.impulse);
         assert!(near(b.other_pressure[0].impulse, 12.0));
         let t = table(&a, &b);
         assert!(
-            t.contains("| pressure impulse of the first impact (∫p dt, B against A) | 30.0 Pa·s | 30.0 Pa·s (+0.0 %) | – |"),
+            t.contains("| pressure impulse of the first impact at P (∫p dt, B against A) | 30.0 Pa·s | 15.0 Pa·s (-50.0 %) | – |"),
             "{t}"
         );
         assert!(
@@ -464,6 +465,14 @@ mod tests {
                 .any(|l| l.contains(",P10,") && l.contains(",6000,")),
             "{rows}"
         );
+        // The impulse is the last column of every row.
+        assert!(rows
+            .lines()
+            .next()
+            .is_some_and(|h| h.ends_with(",impulse_pa_s")));
+        let p10b = rows.lines().find(|l| l.contains(",P10,")).unwrap_or("");
+        let last = p10b.rsplit(',').next().and_then(|v| v.parse::<f64>().ok());
+        assert!(near(last, 16.0), "{p10b}");
         let _ = std::fs::remove_dir_all(&da);
         let _ = std::fs::remove_dir_all(&db);
     }

@@ -754,8 +754,8 @@ fn spread(v: &[f64]) -> Option<(f64, f64, f64)> {
 /// (far below anything a result should feel), to measure how much the
 /// impact figures of one run are worth: first impact time, first pressure
 /// peak at the scene's pressure probe (raw and filtered, the rule of
-/// `coupler compare`), its pressure impulse, largest deflection. Writes `bench-ensemble.{md,csv}`
-/// and every member's outputs (`caseNN/`).
+/// `coupler compare`), its pressure impulse, largest deflection. Writes
+/// `bench-ensemble.{md,csv}` and every member's outputs (`caseNN/`).
 pub fn ensemble(
     scene: &Path,
     out: &Path,

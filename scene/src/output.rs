@@ -208,12 +208,18 @@ pub fn first_peak(series: &[(f64, f64)]) -> Option<(f64, (f64, f64))> {
     Some((t0, peak_in_span(series, t0)?))
 }
 
+/// The span after the impact in which the first peak is looked for, s.
+pub const SPAN: f64 = 0.1;
+/// Slack at the span's end, s: a row at t0 + 0.1 read back from a CSV can
+/// lie a rounding error above the sum t0 + 0.1.
+const SPAN_EPS: f64 = 1e-9;
+
 /// The first largest finite value of `series` within [t0, t0 + 0.1 s]
 /// (the span of [`first_peak`]).
 pub fn peak_in_span(series: &[(f64, f64)], t0: f64) -> Option<(f64, f64)> {
     series
         .iter()
-        .filter(|s| s.0 >= t0 && s.0 <= t0 + 0.1 && s.1.is_finite())
+        .filter(|s| s.0 >= t0 && s.0 <= t0 + SPAN + SPAN_EPS && s.1.is_finite())
         .fold(None, |a: Option<(f64, f64)>, s| match a {
             Some(b) if b.1 >= s.1 => Some(b),
             _ => Some(*s),
@@ -221,29 +227,28 @@ pub fn peak_in_span(series: &[(f64, f64)], t0: f64) -> Option<(f64, f64)> {
 }
 
 /// The pressure impulse of the first impact: ∫ p dt in Pa·s, by the
-/// trapezoid rule over the rows from the last one before `t0` (the impact
-/// row of [`first_peak`]) to the last one within `t0 + 0.1 s` (its span;
-/// what the probe read below the impact threshold before that row is left
-/// out).
-/// The impulse is what the impact gives the wall, the quantity of
-/// pressure-impulse theory (Cooker & Peregrine 1995, J. Fluid Mech. 297,
-/// 193–214). `None` when the rows stop before the span ends or a value in
-/// it is not finite.
+/// trapezoid rule over the rows from the one before `t0` (the impact row of
+/// [`first_peak`]; `t0` itself if it is the first row) to the last row at
+/// or before `t0 + 0.1 s` (its span); earlier rows are left out. It is what
+/// the impact and the pressure after it give the wall over that span, in
+/// the spirit of pressure-impulse theory (Cooker & Peregrine 1995, J. Fluid
+/// Mech. 297, 193–214). `None` when the rows stop before the span ends or a
+/// time or pressure in it is not finite.
 pub fn impulse_in_span(series: &[(f64, f64)], t0: f64) -> Option<f64> {
-    let end = t0 + 0.1;
+    let end = t0 + SPAN + SPAN_EPS;
     let i0 = series.iter().position(|s| s.0 >= t0)?;
     // The span must be covered: a row at its end or later.
-    if !series.last().is_some_and(|s| s.0 >= end - 1e-9) {
+    if series.last()?.0 < end - 2.0 * SPAN_EPS {
         return None;
     }
     let mut sum = 0.0;
     for w in series[i0.saturating_sub(1)..].windows(2) {
         let ((ta, pa), (tb, pb)) = (w[0], w[1]);
+        if !(ta.is_finite() && tb.is_finite() && pa.is_finite() && pb.is_finite()) {
+            return None;
+        }
         if tb > end {
             break;
-        }
-        if !(pa.is_finite() && pb.is_finite()) {
-            return None;
         }
         sum += 0.5 * (pa + pb) * (tb - ta);
     }
@@ -274,6 +279,37 @@ mod tests {
         // Stopped at 0.62 s, before the span (impact + 0.1 s) is over.
         let s: Vec<(f64, f64)> = (0..=62).map(|i| (i as f64 * 0.01, 100.0)).collect();
         assert_eq!(impulse_in_span(&s, 0.55), None);
+    }
+
+    #[test]
+    fn impulse_ends_at_the_span_and_refuses_nan_inside_it() {
+        // 100 Pa from the impact at 0.6254 s on, rows every 0.1 ms: the
+        // span ends on the row at 0.7254 s, which lies above 0.6254 + 0.1
+        // in floating point; its slab counts, the ones after it do not.
+        let s: Vec<(f64, f64)> = (0..=8000)
+            .map(|i| {
+                let t: f64 = format!("{:.4}", i as f64 * 1e-4).parse().expect("t");
+                (t, if t >= 0.6254 { 100.0 } else { 0.0 })
+            })
+            .collect();
+        let (t0, _) = first_peak(&s).expect("impact");
+        assert_eq!(t0, 0.6254);
+        assert!(0.6254 + 0.1 < 0.7254, "the case this test is for");
+        // 0.5 × 100 × 1e-4 for the rise, then 1000 slabs of 100 × 1e-4.
+        let imp = impulse_in_span(&s, t0).expect("covered");
+        assert!((imp - 10.005).abs() < 1e-9, "{imp}");
+        assert_eq!(peak_in_span(&s, t0).map(|p| p.0), Some(0.6254));
+        // A NaN inside the span, in a pressure or in a time: no impulse.
+        let mut bad = s.clone();
+        bad[6500].1 = f64::NAN;
+        assert_eq!(impulse_in_span(&bad, t0), None);
+        let mut bad = s.clone();
+        bad[6500].0 = f64::NAN;
+        assert_eq!(impulse_in_span(&bad, t0), None);
+        // After it: the same impulse.
+        let mut late = s.clone();
+        late[7500].1 = f64::NAN;
+        assert_eq!(impulse_in_span(&late, t0), Some(imp));
     }
 
     #[test]
