@@ -294,7 +294,7 @@ mod tests {
             .collect();
         let (t0, _) = first_peak(&s).expect("impact");
         assert_eq!(t0, 0.6254);
-        assert!(0.6254 + 0.1 < 0.7254, "the case this test is for");
+        assert!(t0 + 0.1 < s[7254].0, "the case this test is for");
         // 0.5 × 100 × 1e-4 for the rise, then 1000 slabs of 100 × 1e-4.
         let imp = impulse_in_span(&s, t0).expect("covered");
         assert!((imp - 10.005).abs() < 1e-9, "{imp}");
