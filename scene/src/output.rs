@@ -244,11 +244,12 @@ pub fn impulse_in_span(series: &[(f64, f64)], t0: f64) -> Option<f64> {
     let mut sum = 0.0;
     for w in series[i0.saturating_sub(1)..].windows(2) {
         let ((ta, pa), (tb, pb)) = (w[0], w[1]);
-        if !(ta.is_finite() && tb.is_finite() && pa.is_finite() && pb.is_finite()) {
-            return None;
-        }
+        // Past the span (a NaN time is not, and is refused below).
         if tb > end {
             break;
+        }
+        if !(ta.is_finite() && tb.is_finite() && pa.is_finite() && pb.is_finite()) {
+            return None;
         }
         sum += 0.5 * (pa + pb) * (tb - ta);
     }
