@@ -97,8 +97,8 @@ fn read(dir: &Path, s: &serde_json::Value) -> Result<Figures, PlotError> {
         windows: s["windows"].as_f64().unwrap_or(f64::NAN),
         mean_iterations: s["mean_iterations"].as_f64().unwrap_or(f64::NAN),
         max_iterations: s["max_iterations"].as_f64().unwrap_or(f64::NAN),
-        peak_deflection: f.max_deflection.map_or(f64::NAN, |d| d.2.abs()),
-        first_peak_pa: f.first_peak.map_or(f64::NAN, |p| p.1),
+        peak_deflection: f.max_deflection.as_ref().map_or(f64::NAN, |d| d.2.abs()),
+        first_peak_pa: f.first_peak().map_or(f64::NAN, |p| p.1),
     })
 }
 

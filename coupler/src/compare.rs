@@ -23,13 +23,9 @@ use std::path::Path;
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct RunFigures {
     pub label: String,
-    pub pressure_probe: Option<String>,
-    pub impact_time: Option<f64>,
-    pub first_peak: Option<(f64, f64)>,
-    /// Largest value of `<probe>_filtered` in the first peak's span.
-    pub first_peak_filtered: Option<(f64, f64)>,
-    /// ∫ p dt over the first peak's span, Pa·s.
-    pub first_impulse: Option<f64>,
+    /// The impact and first peaks at the run's first pressure probe (the
+    /// paper's P).
+    pub pressure: Option<ProbePeak>,
     /// The first peaks at the run's other pressure probes, in scene order.
     pub other_pressure: Vec<ProbePeak>,
     pub max_deflection: Option<(String, f64, f64)>,
@@ -50,6 +46,27 @@ pub struct ProbePeak {
     pub first_peak_filtered: Option<(f64, f64)>,
     /// ∫ p dt over the same span, Pa·s.
     pub impulse: Option<f64>,
+}
+
+impl RunFigures {
+    /// The first pressure probe's name.
+    pub fn pressure_probe(&self) -> Option<&str> {
+        self.pressure.as_ref().map(|p| p.name.as_str())
+    }
+    pub fn impact_time(&self) -> Option<f64> {
+        self.pressure.as_ref().and_then(|p| p.impact_time)
+    }
+    pub fn first_peak(&self) -> Option<(f64, f64)> {
+        self.pressure.as_ref().and_then(|p| p.first_peak)
+    }
+    /// Largest value of `<probe>_filtered` in the first peak's span.
+    pub fn first_peak_filtered(&self) -> Option<(f64, f64)> {
+        self.pressure.as_ref().and_then(|p| p.first_peak_filtered)
+    }
+    /// ∫ p dt over the first peak's span, Pa·s.
+    pub fn first_impulse(&self) -> Option<f64> {
+        self.pressure.as_ref().and_then(|p| p.impulse)
+    }
 }
 
 fn probe_peak(csv: &Csv, name: &str) -> ProbePeak {
@@ -97,14 +114,7 @@ pub fn figures(dir: &Path) -> Result<RunFigures, PlotError> {
         ..Default::default()
     };
     let pressure = names(ProbeKind::Pressure);
-    if let Some(p) = pressure.first() {
-        let pk = probe_peak(&csv, p);
-        f.pressure_probe = Some(p.clone());
-        f.impact_time = pk.impact_time;
-        f.first_peak = pk.first_peak;
-        f.first_peak_filtered = pk.first_peak_filtered;
-        f.first_impulse = pk.impulse;
-    }
+    f.pressure = pressure.first().map(|p| probe_peak(&csv, p));
     f.other_pressure = pressure
         .iter()
         .skip(1)
@@ -148,17 +158,17 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
         a.label, b.label
     );
     let _ = writeln!(s, "|---|---|---|---|");
-    let peak = |f: &RunFigures| opt(f.first_peak.map(|p| p.1), |v| format!("{v:.0} Pa"));
+    let peak = |f: &RunFigures| opt(f.first_peak().map(|p| p.1), |v| format!("{v:.0} Pa"));
     let _ = writeln!(
         s,
         "| first pressure peak at {} | {} | {} | 11,673 Pa / 9,225 Pa |",
-        a.pressure_probe.as_deref().unwrap_or("P"),
+        a.pressure_probe().unwrap_or("P"),
         peak(a),
         peak(b)
     );
-    if a.first_peak_filtered.is_some() || b.first_peak_filtered.is_some() {
+    if a.first_peak_filtered().is_some() || b.first_peak_filtered().is_some() {
         let fpeak = |f: &RunFigures| {
-            f.first_peak_filtered
+            f.first_peak_filtered()
                 .map(|(t, v)| format!("{v:.0} Pa at {t:.3} s"))
                 .unwrap_or_else(|| "–".into())
         };
@@ -168,7 +178,7 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
             fpeak(a),
             fpeak(b)
         );
-        if let (Some(pa), Some(pb)) = (a.first_peak_filtered, b.first_peak_filtered) {
+        if let (Some(pa), Some(pb)) = (a.first_peak_filtered(), b.first_peak_filtered()) {
             let _ = writeln!(
                 s,
                 "| B's filtered first peak relative to A's | | {:+.1} % | −21 % |",
@@ -176,34 +186,34 @@ pub fn table(a: &RunFigures, b: &RunFigures) -> String {
             );
         }
     }
-    if a.first_impulse.is_some() || b.first_impulse.is_some() {
-        let impulse = |f: &RunFigures| opt(f.first_impulse, |v| format!("{v:.1} Pa·s"));
+    if a.first_impulse().is_some() || b.first_impulse().is_some() {
+        let impulse = |f: &RunFigures| opt(f.first_impulse(), |v| format!("{v:.1} Pa·s"));
         let mut cb = impulse(b);
-        if let (Some(ia), Some(ib)) = (a.first_impulse, b.first_impulse) {
+        if let (Some(ia), Some(ib)) = (a.first_impulse(), b.first_impulse()) {
             let _ = write!(cb, " ({:+.1} %)", (ib / ia - 1.0) * 100.0);
         }
         let _ = writeln!(
             s,
             "| pressure impulse of the first impact at {} (∫p dt, B against A) | {} | {cb} | – |",
-            a.pressure_probe.as_deref().unwrap_or("P"),
+            a.pressure_probe().unwrap_or("P"),
             impulse(a)
         );
     }
-    let peak_t = |f: &RunFigures| opt(f.first_peak.map(|p| p.0), |v| format!("{v:.3} s"));
+    let peak_t = |f: &RunFigures| opt(f.first_peak().map(|p| p.0), |v| format!("{v:.3} s"));
     let _ = writeln!(
         s,
         "| time of the first peak | {} | {} | ≈ 0.62 s |",
         peak_t(a),
         peak_t(b)
     );
-    let imp = |f: &RunFigures| opt(f.impact_time, |v| format!("{v:.3} s"));
+    let imp = |f: &RunFigures| opt(f.impact_time(), |v| format!("{v:.3} s"));
     let _ = writeln!(
         s,
         "| first impact at P | {} | {} | 0.62 s |",
         imp(a),
         imp(b)
     );
-    if let (Some(pa), Some(pb)) = (a.first_peak, b.first_peak) {
+    if let (Some(pa), Some(pb)) = (a.first_peak(), b.first_peak()) {
         let _ = writeln!(
             s,
             "| B's first peak relative to A's | | {:+.1} % | −21 % |",
@@ -290,29 +300,22 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
             csv,
             "{},{},{},{},{},{},{},{},{},{}",
             f.label,
-            f.impact_time.unwrap_or(f64::NAN),
-            f.first_peak.map_or(f64::NAN, |p| p.0),
-            f.first_peak.map_or(f64::NAN, |p| p.1),
-            f.first_peak_filtered.map_or(f64::NAN, |p| p.0),
-            f.first_peak_filtered.map_or(f64::NAN, |p| p.1),
+            f.impact_time().unwrap_or(f64::NAN),
+            f.first_peak().map_or(f64::NAN, |p| p.0),
+            f.first_peak().map_or(f64::NAN, |p| p.1),
+            f.first_peak_filtered().map_or(f64::NAN, |p| p.0),
+            f.first_peak_filtered().map_or(f64::NAN, |p| p.1),
             dv,
             dn,
             dt,
-            f.first_impulse.unwrap_or(f64::NAN)
+            f.first_impulse().unwrap_or(f64::NAN)
         );
     }
     std::fs::write(out.join("compare.csv"), csv).map_err(werr)?;
     // Every pressure probe of both runs, one row each.
     let mut pcsv = String::from("run,probe,impact_time_s,first_peak_t_s,first_peak_pa,first_peak_filtered_t_s,first_peak_filtered_pa,impulse_pa_s\n");
     for f in [&fa, &fb] {
-        let first = f.pressure_probe.as_ref().map(|p| ProbePeak {
-            name: p.clone(),
-            impact_time: f.impact_time,
-            first_peak: f.first_peak,
-            first_peak_filtered: f.first_peak_filtered,
-            impulse: f.first_impulse,
-        });
-        for pk in first.iter().chain(&f.other_pressure) {
+        for pk in f.pressure.iter().chain(&f.other_pressure) {
             let nan = f64::NAN;
             let _ = writeln!(
                 pcsv,
@@ -331,7 +334,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
     std::fs::write(out.join("compare_probes.csv"), pcsv).map_err(werr)?;
     let mut series = Vec::new();
     for (f, dir) in [(&fa, a), (&fb, b)] {
-        if let Some(p) = &f.pressure_probe {
+        if let Some(p) = &f.pressure_probe() {
             if let Some(s) = Csv::read(&dir.join("probes.csv"))?.series(p) {
                 series.push((format!("{p} ({})", f.label), s));
             }
@@ -396,8 +399,8 @@ mod tests {
         }
         std::fs::write(dir.join("probes.csv"), csv).unwrap();
         let f = figures(&dir).unwrap();
-        assert_eq!(f.first_peak.map(|p| p.1), Some(2e4));
-        let (t, v) = f.first_peak_filtered.unwrap();
+        assert_eq!(f.first_peak().map(|p| p.1), Some(2e4));
+        let (t, v) = f.first_peak_filtered().unwrap();
         assert_eq!(v, 8e3);
         assert!((0.63..0.64).contains(&t), "{t}");
         assert!(table(&f, &f).contains("first peak, low-pass filtered"));
@@ -436,7 +439,7 @@ mod tests {
         };
         let (da, db) = (mk("a", 8e3, 1e4), mk("b", 6e3, 5e3));
         let (a, b) = (figures(&da).unwrap(), figures(&db).unwrap());
-        assert_eq!(a.pressure_probe.as_deref(), Some("P"));
+        assert_eq!(a.pressure_probe(), Some("P"));
         assert_eq!(a.other_pressure.len(), 1);
         let pk = &a.other_pressure[0];
         assert_eq!(pk.name, "P10");
@@ -445,7 +448,7 @@ mod tests {
         // Impulses, trapezoid rule over 1 ms rows: P holds 1e4 Pa (B: 5e3)
         // on three rows (3 ms in all), P10 8e3 Pa (B: 6e3) on two (2 ms).
         let near = |v: Option<f64>, x: f64| v.is_some_and(|v| (v - x).abs() < 1e-9);
-        assert!(near(a.first_impulse, 30.0), "{:?}", a.first_impulse);
+        assert!(near(a.first_impulse(), 30.0), "{:?}", a.first_impulse());
         assert!(near(pk.impulse, 16.0), "{:?}", pk.impulse);
         assert!(near(b.other_pressure[0].impulse, 12.0));
         let t = table(&a, &b);

@@ -197,7 +197,7 @@ impl Runner {
         match figures(&dir) {
             Ok(fig) => {
                 r.max_deflection = fig.max_deflection.as_ref().map_or(f64::NAN, |d| d.2.abs());
-                r.first_peak_pa = fig.first_peak.map_or(f64::NAN, |p| p.1);
+                r.first_peak_pa = fig.first_peak().map_or(f64::NAN, |p| p.1);
                 r.figures = Some(fig);
             }
             Err(e) => r.figures_error = e.to_string(),
@@ -810,7 +810,7 @@ pub fn ensemble(
         let o = runner.run(&label, "ensemble.toml", &set)?;
         let fig = o.figures.as_ref();
         match fig {
-            Some(f) if o.ok && f.first_peak.is_none() => tracing::warn!(
+            Some(f) if o.ok && f.first_peak().is_none() => tracing::warn!(
                 member = k,
                 "no first pressure peak (no pressure probe, or no impact before the end)"
             ),
@@ -821,14 +821,14 @@ pub fn ensemble(
             ),
             _ => {}
         }
-        let ti = fig.and_then(|f| f.impact_time).unwrap_or(f64::NAN);
+        let ti = fig.and_then(|f| f.impact_time()).unwrap_or(f64::NAN);
         let (tp, p) = fig
-            .and_then(|f| f.first_peak)
+            .and_then(|f| f.first_peak())
             .unwrap_or((f64::NAN, f64::NAN));
         let (tf, pf) = fig
-            .and_then(|f| f.first_peak_filtered)
+            .and_then(|f| f.first_peak_filtered())
             .unwrap_or((f64::NAN, f64::NAN));
-        let ip = fig.and_then(|f| f.first_impulse).unwrap_or(f64::NAN);
+        let ip = fig.and_then(|f| f.first_impulse()).unwrap_or(f64::NAN);
         if o.ok {
             impact.push(ti);
             raw.push(p);
