@@ -41,7 +41,16 @@ fn analytic(y: f64) -> f64 {
     s / ei
 }
 
-fn run_scheme(scheme: SchemeKind, sets: &[&str]) -> Vec<f64> {
+/// What a run of the resting tank gives: the mean deflection over the last
+/// 0.1 s at y = 0.05, 0.10, 0.15 m, and the bottom pressure probe's mean and
+/// standard deviation over 0.1–0.4 s.
+struct Rest {
+    w: Vec<f64>,
+    p_mean: f64,
+    p_sd: f64,
+}
+
+fn run_scheme(scheme: SchemeKind, sets: &[&str]) -> Rest {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../deploy/scenes/hydrostatic-2d-elastic-wall.toml"
@@ -73,30 +82,40 @@ fn run_scheme(scheme: SchemeKind, sets: &[&str]) -> Vec<f64> {
     };
     let r = run(&mut c, &opts, &mut Quiet).unwrap();
     assert_eq!(r.summary["status"], "ok");
+    let column = |n: &str, after: f64| -> Vec<f64> {
+        let i = r.probe_names.iter().position(|p| p == n).unwrap();
+        r.rows
+            .iter()
+            .filter(|(t, _)| *t > after)
+            .map(|(_, v)| v[i])
+            .collect()
+    };
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     // Mean of the last 0.1 s of each displacement probe.
-    let names = ["w_0.05", "w_0.10", "w_0.15"];
-    names
+    let w = ["w_0.05", "w_0.10", "w_0.15"]
         .iter()
-        .map(|n| {
-            let i = r.probe_names.iter().position(|p| p == n).unwrap();
-            let tail: Vec<f64> = r
-                .rows
-                .iter()
-                .filter(|(t, _)| *t > 0.3)
-                .map(|(_, v)| v[i])
-                .collect();
-            tail.iter().sum::<f64>() / tail.len() as f64
-        })
-        .collect()
+        .map(|n| mean(&column(n, 0.3)))
+        .collect();
+    let p = column("P_bottom", 0.1);
+    let p_mean = mean(&p);
+    let p_sd = (p.iter().map(|x| (x - p_mean).powi(2)).sum::<f64>() / p.len() as f64).sqrt();
+    Rest { w, p_mean, p_sd }
 }
 
 /// The deflections at y = 0.05, 0.10, 0.15 m against the analytic ones,
-/// each within `tol` (relative), for both schemes.
+/// each within `tol` (relative), for both schemes; and the bottom pressure
+/// (probe at y = 0.005 m) steady at the hydrostatic ρ g (H − y): mean within
+/// 3 % (fluid-node's hydrostatic tolerance), standard deviation over
+/// 0.1–0.4 s below 3 % of it. The second bound is what the cap on the
+/// blend γ of eq. 6 (`fluid.ppe.gamma_max`, 0.05) is for: measured 0.5–0.7 %
+/// with it, 45 % with the cap at 0.5 (γ = 0.25 at this scene's Δt = 5e-4),
+/// which is the paper's density-term stiffness γρ/Δt² (γ = 0.01 at 1e-4).
 fn check_deflection(sets: &[&str], tol: f64) {
     let ys = [0.05, 0.10, 0.15];
+    let p_exact = 1000.0 * 9.81 * (H - 0.005);
     for scheme in [SchemeKind::Explicit, SchemeKind::Implicit] {
-        let w = run_scheme(scheme, sets);
-        for (y, w) in ys.iter().zip(&w) {
+        let rest = run_scheme(scheme, sets);
+        for (y, w) in ys.iter().zip(&rest.w) {
             let exact = analytic(*y);
             let err = (w - exact).abs() / exact;
             eprintln!(
@@ -105,6 +124,19 @@ fn check_deflection(sets: &[&str], tol: f64) {
             );
             assert!(err < tol, "{scheme:?} at y = {y}: {w:.4e} vs {exact:.4e}");
         }
+        let (m, sd) = (rest.p_mean, rest.p_sd);
+        eprintln!(
+            "{sets:?} {scheme:?}: P_bottom mean {m:.1} Pa (hydrostatic {p_exact:.1}), sd {sd:.1} Pa ({:.2} %)",
+            sd / p_exact * 100.0
+        );
+        assert!(
+            (m - p_exact).abs() < 0.03 * p_exact,
+            "{scheme:?}: bottom pressure {m:.1} Pa vs {p_exact:.1}"
+        );
+        assert!(
+            sd < 0.03 * p_exact,
+            "{scheme:?}: bottom pressure not steady, sd {sd:.1} Pa"
+        );
     }
 }
 
