@@ -11,6 +11,7 @@
 //! - [`run`]: the run to the end time and its files (probes.csv,
 //!   coupling.csv, summary.json, VTK series).
 //! - [`plots`], [`compare`]: PNG plots and the paper's rigid/elastic comparison.
+//! - [`stats`]: `coupler stats`, each probe's mean and spread over a time window.
 //! - [`bench`], [`studies`]: `coupler bench coupling | stability | skip` (issue 6).
 
 pub mod acceleration;
@@ -21,4 +22,5 @@ pub mod kfbi;
 pub mod plots;
 pub mod run;
 pub mod scheme;
+pub mod stats;
 pub mod studies;

@@ -90,6 +90,21 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Each probe's mean, standard deviation, min and max over a time window
+    /// of a run's `probes.csv` (how steady a run settled). Prints a table.
+    Stats {
+        /// The run's output directory.
+        out: PathBuf,
+        /// Rows with t > FROM (s).
+        #[arg(long, default_value_t = 0.0)]
+        from: f64,
+        /// Rows with t <= TO (s); default: all.
+        #[arg(long, default_value_t = f64::INFINITY)]
+        to: f64,
+        /// Only this probe (repeatable); default: every probe.
+        #[arg(long = "probe", value_name = "NAME")]
+        probes: Vec<String>,
+    },
 }
 
 #[derive(Args)]
@@ -234,6 +249,17 @@ fn main() -> ExitCode {
         } => router_cmd(zenoh_config.as_deref(), &listen),
         Cmd::Compare { a, b, out } => coupler::compare::compare_cmd(&a, &b, out.as_deref())
             .map(|_| ExitCode::SUCCESS)
+            .map_err(anyhow::Error::from),
+        Cmd::Stats {
+            out,
+            from,
+            to,
+            probes,
+        } => coupler::stats::stats_cmd(&out, from, to, &probes)
+            .map(|md| {
+                print!("{md}");
+                ExitCode::SUCCESS
+            })
             .map_err(anyhow::Error::from),
     };
     match result {

@@ -1,0 +1,196 @@
+//! `coupler stats OUT [--from T0] [--to T1] [--probe NAME]...`: each probe's
+//! mean, standard deviation, minimum and maximum over the rows of
+//! `OUT/probes.csv` with T0 < t ≤ T1. It tells how steady a run settled:
+//! for instance the resting tank's bottom pressure against ρ g h, which is
+//! how the cap on the blend γ of eq. 6 was chosen (fluid-node/README.md,
+//! the PPE step). Values that are not numbers are counted, not averaged.
+
+use crate::plots::{Csv, PlotError};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// What is wrong with a `coupler stats` request.
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    #[error(transparent)]
+    Read(#[from] PlotError),
+    #[error("{file}: no probe `{name}` (its probes: {known})")]
+    UnknownProbe {
+        file: String,
+        name: String,
+        known: String,
+    },
+    #[error("the window ({from}, {to}] is empty or not a window: it needs from < to")]
+    BadWindow { from: f64, to: f64 },
+    #[error("{file}: no row with {from} < t <= {to} (its rows span {first} to {last})")]
+    NoRows {
+        file: String,
+        from: f64,
+        to: f64,
+        first: f64,
+        last: f64,
+    },
+}
+
+/// One probe over the window.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProbeSummary {
+    pub name: String,
+    /// Rows in the window with a finite value.
+    pub rows: usize,
+    /// Rows in the window whose value is not finite (left out).
+    pub not_finite: usize,
+    pub mean: f64,
+    /// Population standard deviation (divided by `rows`).
+    pub sd: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// The statistics of `names` (all probes when empty) over T0 < t ≤ T1.
+pub fn probe_stats(
+    csv: &Csv,
+    file: &str,
+    from: f64,
+    to: f64,
+    names: &[String],
+) -> Result<Vec<ProbeSummary>, StatsError> {
+    if from.is_nan() || to.is_nan() || from >= to {
+        return Err(StatsError::BadWindow { from, to });
+    }
+    let all: Vec<String> = csv.header.iter().skip(1).cloned().collect();
+    let names: Vec<String> = if names.is_empty() {
+        all.clone()
+    } else {
+        names.to_vec()
+    };
+    let times: Vec<f64> = csv
+        .rows
+        .iter()
+        .map(|r| r.first().copied().unwrap_or(f64::NAN))
+        .collect();
+    let inside: Vec<usize> = (0..times.len())
+        .filter(|&i| times[i] > from && times[i] <= to)
+        .collect();
+    if inside.is_empty() {
+        let finite = times.iter().copied().filter(|t| t.is_finite());
+        let first = finite.clone().fold(f64::INFINITY, f64::min);
+        let last = finite.fold(f64::NEG_INFINITY, f64::max);
+        return Err(StatsError::NoRows {
+            file: file.to_string(),
+            from,
+            to,
+            first,
+            last,
+        });
+    }
+    let mut out = Vec::with_capacity(names.len());
+    for name in &names {
+        let col =
+            csv.column(name)
+                .filter(|_| name != "t")
+                .ok_or_else(|| StatsError::UnknownProbe {
+                    file: file.to_string(),
+                    name: name.clone(),
+                    known: all.join(", "),
+                })?;
+        let values: Vec<f64> = inside.iter().map(|&i| col[i]).collect();
+        let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+        let n = finite.len();
+        let (mean, sd, min, max) = if n == 0 {
+            (f64::NAN, f64::NAN, f64::NAN, f64::NAN)
+        } else {
+            let mean = finite.iter().sum::<f64>() / n as f64;
+            let var = finite.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
+            let min = finite.iter().copied().fold(f64::INFINITY, f64::min);
+            let max = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (mean, var.sqrt(), min, max)
+        };
+        out.push(ProbeSummary {
+            name: name.clone(),
+            rows: n,
+            not_finite: values.len() - n,
+            mean,
+            sd,
+            min,
+            max,
+        });
+    }
+    Ok(out)
+}
+
+/// The Markdown table of [`probe_stats`].
+pub fn table(stats: &[ProbeSummary], from: f64, to: f64) -> String {
+    let mut md = format!(
+        "| probe ({from} < t ≤ {to} s) | rows | mean | sd | sd / mean | min | max | not finite |\n|---|---|---|---|---|---|---|---|\n"
+    );
+    for s in stats {
+        let rel = if s.mean != 0.0 {
+            format!("{:.2} %", s.sd / s.mean.abs() * 100.0)
+        } else {
+            "–".into()
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.6e} | {:.6e} | {rel} | {:.6e} | {:.6e} | {} |",
+            s.name, s.rows, s.mean, s.sd, s.min, s.max, s.not_finite
+        );
+    }
+    md
+}
+
+/// `coupler stats`: reads `dir/probes.csv` and returns the table.
+pub fn stats_cmd(dir: &Path, from: f64, to: f64, names: &[String]) -> Result<String, StatsError> {
+    let path = dir.join("probes.csv");
+    let csv = Csv::read(&path)?;
+    let stats = probe_stats(&csv, &path.display().to_string(), from, to, names)?;
+    Ok(table(&stats, from, to))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn csv() -> Csv {
+        Csv {
+            header: vec!["t".into(), "P".into(), "w".into()],
+            rows: vec![
+                vec![0.1, 100.0, 0.0],
+                vec![0.2, 1.0, 1.0],
+                vec![0.3, 2.0, f64::NAN],
+                vec![0.4, 3.0, 3.0],
+                vec![0.5, 4.0, 5.0],
+            ],
+        }
+    }
+
+    #[test]
+    fn mean_and_sd_over_the_window_by_hand() {
+        let s = probe_stats(&csv(), "probes.csv", 0.1, 0.5, &[]).unwrap();
+        // P over (0.1, 0.5]: 1, 2, 3, 4 (the row at t = 0.1 is outside).
+        assert_eq!(s[0].name, "P");
+        assert_eq!(s[0].rows, 4);
+        assert!((s[0].mean - 2.5).abs() < 1e-12);
+        assert!((s[0].sd - 1.25f64.sqrt()).abs() < 1e-12);
+        assert_eq!((s[0].min, s[0].max), (1.0, 4.0));
+        // w: 1, NaN, 3, 5: the NaN counted apart.
+        assert_eq!((s[1].rows, s[1].not_finite), (3, 1));
+        assert!((s[1].mean - 3.0).abs() < 1e-12);
+        assert!((s[1].sd - (8.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        let md = table(&s, 0.1, 0.5);
+        assert!(md.contains("| P | 4 | 2.500000e0 |"), "{md}");
+    }
+
+    #[test]
+    fn bad_requests_name_what_is_wrong() {
+        let e = probe_stats(&csv(), "x/probes.csv", 0.0, 1.0, &["Q".into()]).unwrap_err();
+        let m = e.to_string();
+        assert!(m.contains("no probe `Q`") && m.contains("P, w"), "{m}");
+        let e = probe_stats(&csv(), "x/probes.csv", 0.6, 1.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("its rows span 0.1 to 0.5"), "{e}");
+        let e = probe_stats(&csv(), "x/probes.csv", 0.5, 0.5, &[]).unwrap_err();
+        assert!(matches!(e, StatsError::BadWindow { .. }), "{e}");
+        let e = stats_cmd(Path::new("/nonexistent-run"), 0.0, 1.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent-run/probes.csv"), "{e}");
+    }
+}
