@@ -3,7 +3,8 @@
 //! `OUT/probes.csv` with T0 < t ≤ T1. It tells how steady a run settled:
 //! for instance the resting tank's bottom pressure against ρ g h, which is
 //! how the cap on the blend γ of eq. 6 was chosen (fluid-node/README.md,
-//! the PPE step). Values that are not numbers are counted, not averaged.
+//! the PPE step). Values that are not numbers are counted, not averaged;
+//! rows whose time is not a number are in no window.
 
 use crate::plots::{Csv, PlotError};
 use std::fmt::Write as _;
@@ -22,6 +23,8 @@ pub enum StatsError {
     },
     #[error("the window ({from}, {to}] is empty or not a window: it needs from < to")]
     BadWindow { from: f64, to: f64 },
+    #[error("{file}: {what}")]
+    NoData { file: String, what: &'static str },
     #[error("{file}: no row with {from} < t <= {to} (its rows span {first} to {last})")]
     NoRows {
         file: String,
@@ -58,7 +61,17 @@ pub fn probe_stats(
     if from.is_nan() || to.is_nan() || from >= to {
         return Err(StatsError::BadWindow { from, to });
     }
+    let no_data = |what| StatsError::NoData {
+        file: file.to_string(),
+        what,
+    };
+    // The first column is the time; the probes are the others.
     let all: Vec<String> = csv.header.iter().skip(1).cloned().collect();
+    if all.is_empty() {
+        return Err(no_data(
+            "no probe columns (only a time column, or no header)",
+        ));
+    }
     let names: Vec<String> = if names.is_empty() {
         all.clone()
     } else {
@@ -69,6 +82,12 @@ pub fn probe_stats(
         .iter()
         .map(|r| r.first().copied().unwrap_or(f64::NAN))
         .collect();
+    if times.is_empty() {
+        return Err(no_data("no data rows"));
+    }
+    if !times.iter().any(|t| t.is_finite()) {
+        return Err(no_data("no row with a finite time"));
+    }
     let inside: Vec<usize> = (0..times.len())
         .filter(|&i| times[i] > from && times[i] <= to)
         .collect();
@@ -86,15 +105,17 @@ pub fn probe_stats(
     }
     let mut out = Vec::with_capacity(names.len());
     for name in &names {
-        let col =
-            csv.column(name)
-                .filter(|_| name != "t")
-                .ok_or_else(|| StatsError::UnknownProbe {
-                    file: file.to_string(),
-                    name: name.clone(),
-                    known: all.join(", "),
-                })?;
-        let values: Vec<f64> = inside.iter().map(|&i| col[i]).collect();
+        let unknown = || StatsError::UnknownProbe {
+            file: file.to_string(),
+            name: name.clone(),
+            known: all.join(", "),
+        };
+        // A probe column, never the time column (column 0).
+        let c = 1 + all.iter().position(|h| h == name).ok_or_else(unknown)?;
+        let values: Vec<f64> = inside
+            .iter()
+            .map(|&i| csv.rows[i].get(c).copied().unwrap_or(f64::NAN))
+            .collect();
         let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
         let n = finite.len();
         let (mean, sd, min, max) = if n == 0 {
@@ -121,11 +142,16 @@ pub fn probe_stats(
 
 /// The Markdown table of [`probe_stats`].
 pub fn table(stats: &[ProbeSummary], from: f64, to: f64) -> String {
+    let window = if to.is_finite() {
+        format!("{from} < t ≤ {to} s")
+    } else {
+        format!("t > {from} s")
+    };
     let mut md = format!(
-        "| probe ({from} < t ≤ {to} s) | rows | mean | sd | sd / mean | min | max | not finite |\n|---|---|---|---|---|---|---|---|\n"
+        "| probe ({window}) | rows | mean | sd | sd / mean | min | max | not finite |\n|---|---|---|---|---|---|---|---|\n"
     );
     for s in stats {
-        let rel = if s.mean != 0.0 {
+        let rel = if s.mean.is_finite() && s.mean != 0.0 {
             format!("{:.2} %", s.sd / s.mean.abs() * 100.0)
         } else {
             "–".into()
@@ -133,7 +159,13 @@ pub fn table(stats: &[ProbeSummary], from: f64, to: f64) -> String {
         let _ = writeln!(
             md,
             "| {} | {} | {:.6e} | {:.6e} | {rel} | {:.6e} | {:.6e} | {} |",
-            s.name, s.rows, s.mean, s.sd, s.min, s.max, s.not_finite
+            s.name.replace('|', "\\|"),
+            s.rows,
+            s.mean,
+            s.sd,
+            s.min,
+            s.max,
+            s.not_finite
         );
     }
     md
@@ -192,5 +224,42 @@ mod tests {
         assert!(matches!(e, StatsError::BadWindow { .. }), "{e}");
         let e = stats_cmd(Path::new("/nonexistent-run"), 0.0, 1.0, &[]).unwrap_err();
         assert!(e.to_string().contains("/nonexistent-run/probes.csv"), "{e}");
+        // The time column is no probe, whatever its name.
+        let mut c = csv();
+        c.header[0] = "time".into();
+        let e = probe_stats(&c, "x", 0.0, 1.0, &["time".into()]).unwrap_err();
+        assert!(e.to_string().contains("no probe `time`"), "{e}");
+        // A header without rows, a time column alone, no finite time.
+        let header_only = Csv {
+            header: c.header.clone(),
+            rows: vec![],
+        };
+        let e = probe_stats(&header_only, "x", 0.0, 1.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("no data rows"), "{e}");
+        let time_only = Csv {
+            header: vec!["t".into()],
+            rows: vec![vec![0.1]],
+        };
+        let e = probe_stats(&time_only, "x", 0.0, 1.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("no probe columns"), "{e}");
+        let nan_times = Csv {
+            header: c.header.clone(),
+            rows: vec![vec![f64::NAN, 1.0, 2.0]],
+        };
+        let e = probe_stats(&nan_times, "x", 0.0, 1.0, &[]).unwrap_err();
+        assert!(e.to_string().contains("no row with a finite time"), "{e}");
+    }
+
+    #[test]
+    fn open_window_and_all_nan_column_in_the_table() {
+        let c = Csv {
+            header: vec!["t".into(), "a|b".into()],
+            rows: vec![vec![0.1, f64::NAN], vec![0.2, f64::NAN]],
+        };
+        let s = probe_stats(&c, "x", 0.0, f64::INFINITY, &[]).unwrap();
+        assert_eq!((s[0].rows, s[0].not_finite), (0, 2));
+        let md = table(&s, 0.0, f64::INFINITY);
+        assert!(md.starts_with("| probe (t > 0 s) |"), "{md}");
+        assert!(md.contains("| a\\|b | 0 | NaN | NaN | – |"), "{md}");
     }
 }

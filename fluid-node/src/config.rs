@@ -138,7 +138,8 @@ pub struct PpeSpec {
     /// Step (s) at which `gamma` applies (default 1e-4, the paper's step).
     /// At another step Δt the blend is γ (Δt/Δt_ref)², at most `gamma_max`,
     /// so the density term's stiffness γρ/Δt² stays that of the paper's
-    /// run when the Courant number picks longer steps. 0 = γ at every step.
+    /// run when the Courant number picks longer steps, up to the cap
+    /// (Δt ≤ 2.2e-4 s with the defaults). 0 = γ at every step.
     #[serde(default = "d_gamma_dt")]
     pub gamma_reference_dt: f64,
     /// Upper bound of the scaled blend (default 0.05).
