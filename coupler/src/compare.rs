@@ -334,7 +334,7 @@ pub fn compare_cmd(a: &Path, b: &Path, out: Option<&Path>) -> Result<(), PlotErr
     std::fs::write(out.join("compare_probes.csv"), pcsv).map_err(werr)?;
     let mut series = Vec::new();
     for (f, dir) in [(&fa, a), (&fb, b)] {
-        if let Some(p) = &f.pressure_probe() {
+        if let Some(p) = f.pressure_probe() {
             if let Some(s) = Csv::read(&dir.join("probes.csv"))?.series(p) {
                 series.push((format!("{p} ({})", f.label), s));
             }

@@ -9,8 +9,10 @@
 //! hydrostatic pressure itself is within 3 % of ρgH, fluid-node's tests).
 
 use coupler::config::{CouplingConfig, SchemeKind};
+use coupler::plots::Csv;
 use coupler::run::{run, Quiet, RunOptions};
 use coupler::scheme::Coupling;
+use coupler::stats::probe_stats;
 use fluid_node::participant::FluidParticipant;
 use scene::SceneDoc;
 use structure_node::participant::StructureParticipant;
@@ -82,23 +84,28 @@ fn run_scheme(scheme: SchemeKind, sets: &[&str]) -> Rest {
     };
     let r = run(&mut c, &opts, &mut Quiet).unwrap();
     assert_eq!(r.summary["status"], "ok");
-    let column = |n: &str, after: f64| -> Vec<f64> {
-        let i = r.probe_names.iter().position(|p| p == n).unwrap();
-        r.rows
+    // The rows as `coupler stats` reads them from probes.csv.
+    let csv = Csv {
+        header: std::iter::once("t".to_string())
+            .chain(r.probe_names.iter().cloned())
+            .collect(),
+        rows: r
+            .rows
             .iter()
-            .filter(|(t, _)| *t > after)
-            .map(|(_, v)| v[i])
-            .collect()
+            .map(|(t, v)| std::iter::once(*t).chain(v.iter().copied()).collect())
+            .collect(),
     };
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let stats = |from: f64, names: &[&str]| {
+        let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+        probe_stats(&csv, "hydrostatic-wall", from, f64::INFINITY, &names).unwrap()
+    };
     // Mean of the last 0.1 s of each displacement probe.
-    let w = ["w_0.05", "w_0.10", "w_0.15"]
+    let w = stats(0.3, &["w_0.05", "w_0.10", "w_0.15"])
         .iter()
-        .map(|n| mean(&column(n, 0.3)))
+        .map(|s| s.mean)
         .collect();
-    let p = column("P_bottom", 0.1);
-    let p_mean = mean(&p);
-    let p_sd = (p.iter().map(|x| (x - p_mean).powi(2)).sum::<f64>() / p.len() as f64).sqrt();
+    let p = &stats(0.1, &["P_bottom"])[0];
+    let (p_mean, p_sd) = (p.mean, p.sd);
     Rest { w, p_mean, p_sd }
 }
 
@@ -108,7 +115,8 @@ fn run_scheme(scheme: SchemeKind, sets: &[&str]) -> Rest {
 /// 3 % (fluid-node's hydrostatic tolerance), standard deviation over
 /// 0.1–0.4 s below 3 % of it. The second bound is what the cap on the
 /// blend γ of eq. 6 (`fluid.ppe.gamma_max`, 0.05) is for: measured 0.5–0.7 %
-/// with it, 45 % with the cap at 0.5 (γ = 0.25 at this scene's Δt = 5e-4),
+/// with it; `coupler run` of the scene gave 45 % with the cap at 0.5
+/// (γ = 0.25 at this scene's Δt = 5e-4),
 /// which is the paper's density-term stiffness γρ/Δt² (γ = 0.01 at 1e-4).
 fn check_deflection(sets: &[&str], tol: f64) {
     let ys = [0.05, 0.10, 0.15];
