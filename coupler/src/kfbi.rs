@@ -53,6 +53,24 @@ pub enum MappingError {
         unreached: usize,
         nodes: usize,
     },
+    #[error("structure {part} does not cover its flexible body: interface particle {index} at ({x:.4}, {y:.4}, {z:.4}) has no node of structure {part} within the interpolation radius {radius} m")]
+    OrphanInPart {
+        part: u32,
+        index: usize,
+        x: f64,
+        y: f64,
+        z: f64,
+        radius: f64,
+    },
+    #[error("structure {part} reaches beyond its flexible body: its node {index} at ({x:.4}, {y:.4}, {z:.4}) has no interface particle of the same body within the interpolation radius {radius} m")]
+    UnreachedInPart {
+        part: u32,
+        index: usize,
+        x: f64,
+        y: f64,
+        z: f64,
+        radius: f64,
+    },
     #[error("the structure has no interface nodes")]
     NoNodes,
     #[error("field length {got} does not match {expected} ({what})")]
@@ -114,6 +132,27 @@ pub struct Patches<'a> {
     pub dim: usize,
 }
 
+/// Which structure each particle and each node belongs to, for a scene
+/// with several structures: a particle's row takes only the nodes of its
+/// own part. Empty slices put everything in part 0.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Parts<'a> {
+    pub particles: &'a [u32],
+    pub nodes: &'a [u32],
+}
+
+impl Parts<'_> {
+    fn particle(&self, i: usize) -> u32 {
+        self.particles.get(i).copied().unwrap_or(0)
+    }
+    fn node(&self, n: usize) -> u32 {
+        self.nodes.get(n).copied().unwrap_or(0)
+    }
+    fn several(&self) -> bool {
+        self.particles.iter().chain(self.nodes).any(|&k| k > 0)
+    }
+}
+
 fn tangents(n: &[f64; 3], dim: usize) -> ([f64; 3], [f64; 3]) {
     if dim == 2 {
         // In the x–y plane: t = z × n.
@@ -144,7 +183,12 @@ fn tangents(n: &[f64; 3], dim: usize) -> ([f64; 3], [f64; 3]) {
 /// Every structure node must be seen by some interface particle (`cols`,
 /// the matrix's node indices): a node no particle sees gets no load and
 /// moves no particle.
-fn unreached(nodes: &[[f64; 3]], cols: &[usize], radius: f64) -> Result<(), MappingError> {
+fn unreached(
+    nodes: &[[f64; 3]],
+    cols: &[usize],
+    radius: f64,
+    parts: Parts<'_>,
+) -> Result<(), MappingError> {
     let mut seen = vec![false; nodes.len()];
     for &n in cols {
         seen[n] = true;
@@ -152,6 +196,14 @@ fn unreached(nodes: &[[f64; 3]], cols: &[usize], radius: f64) -> Result<(), Mapp
     let count = seen.iter().filter(|s| !**s).count();
     match seen.iter().position(|s| !*s) {
         None => Ok(()),
+        Some(index) if parts.several() => Err(MappingError::UnreachedInPart {
+            part: parts.node(index),
+            index,
+            x: nodes[index][0],
+            y: nodes[index][1],
+            z: nodes[index][2],
+            radius,
+        }),
         Some(index) => Err(MappingError::Unreached {
             index,
             x: nodes[index][0],
@@ -164,6 +216,63 @@ fn unreached(nodes: &[[f64; 3]], cols: &[usize], radius: f64) -> Result<(), Mapp
     }
 }
 
+/// Particle `i`'s row: the mean over its weighted samples `pts` of the
+/// normalized kernel weights of the nodes of its part.
+fn row(
+    i: usize,
+    pts: &[([f64; 3], f64)],
+    nodes: &[[f64; 3]],
+    parts: Parts<'_>,
+    radius: f64,
+) -> Result<Vec<(usize, f64)>, MappingError> {
+    let mut acc: std::collections::BTreeMap<usize, f64> = Default::default();
+    let part = parts.particle(i);
+    for (q, sw) in pts {
+        let row: Vec<(usize, f64)> = nodes
+            .iter()
+            .enumerate()
+            .filter(|(n, _)| parts.node(*n) == part)
+            .filter_map(|(n, x)| {
+                let w = kernel(dist(q, x), radius);
+                (w > 0.0).then_some((n, w))
+            })
+            .collect();
+        let sum: f64 = row.iter().map(|(_, w)| w).sum();
+        if row.is_empty() || sum <= 0.0 {
+            return Err(orphan(i, q, parts, radius));
+        }
+        for (n, w) in row {
+            *acc.entry(n).or_insert(0.0) += sw * w / sum;
+        }
+    }
+    // Renormalize so the row sums to one to the last bit.
+    let total: f64 = acc.values().sum();
+    Ok(acc.into_iter().map(|(n, w)| (n, w / total)).collect())
+}
+
+/// Particle `i`'s sample `q` sees no node (of its part).
+fn orphan(i: usize, q: &[f64; 3], parts: Parts<'_>, radius: f64) -> MappingError {
+    let (index, x, y, z) = (i, q[0], q[1], q[2]);
+    if parts.several() {
+        MappingError::OrphanInPart {
+            part: parts.particle(i),
+            index,
+            x,
+            y,
+            z,
+            radius,
+        }
+    } else {
+        MappingError::Orphan {
+            index,
+            x,
+            y,
+            z,
+            radius,
+        }
+    }
+}
+
 impl Kfbi {
     /// Point-wise KFBI exactly as in the paper: each particle is one sample.
     pub fn new(
@@ -171,7 +280,7 @@ impl Kfbi {
         nodes: &[[f64; 3]],
         radius: f64,
     ) -> Result<Self, MappingError> {
-        Self::build(particles.len(), nodes, radius, |i| {
+        Self::build(particles.len(), nodes, radius, Parts::default(), |i| {
             vec![(particles[i], 1.0)]
         })
     }
@@ -194,6 +303,19 @@ impl Kfbi {
         radius: f64,
         subsamples: usize,
     ) -> Result<Self, MappingError> {
+        Self::with_parts(patches, nodes, Parts::default(), radius, subsamples)
+    }
+
+    /// [`Kfbi::with_patches`] for several structures: each particle's
+    /// samples see only the nodes of its own part, so every row, and the
+    /// force each structure receives, stays within one structure.
+    pub fn with_parts(
+        patches: Patches<'_>,
+        nodes: &[[f64; 3]],
+        parts: Parts<'_>,
+        radius: f64,
+        subsamples: usize,
+    ) -> Result<Self, MappingError> {
         let n = patches.points.len();
         if patches.normals.len() != n || patches.areas.len() != n {
             return Err(MappingError::Length {
@@ -202,9 +324,21 @@ impl Kfbi {
                 expected: n,
             });
         }
+        for (what, got, expected) in [
+            ("particle parts", parts.particles.len(), n),
+            ("node parts", parts.nodes.len(), nodes.len()),
+        ] {
+            if got != 0 && got != expected {
+                return Err(MappingError::Length {
+                    what,
+                    got,
+                    expected,
+                });
+            }
+        }
         let ns = subsamples.max(1);
         let dim = patches.dim;
-        Self::build(n, nodes, radius, |i| {
+        Self::build(n, nodes, radius, parts, |i| {
             let p = patches.points[i];
             let (t1, t2) = tangents(&patches.normals[i], dim);
             let side = if dim == 2 {
@@ -241,6 +375,7 @@ impl Kfbi {
         n_particles: usize,
         nodes: &[[f64; 3]],
         radius: f64,
+        parts: Parts<'_>,
         samples: impl Fn(usize) -> Vec<([f64; 3], f64)> + Sync,
     ) -> Result<Self, MappingError> {
         if !(radius.is_finite() && radius > 0.0) {
@@ -251,36 +386,7 @@ impl Kfbi {
         }
         let rows: Vec<Result<Vec<(usize, f64)>, MappingError>> = (0..n_particles)
             .into_par_iter()
-            .map(|i| {
-                let mut acc: std::collections::BTreeMap<usize, f64> = Default::default();
-                let pts = samples(i);
-                for (q, sw) in &pts {
-                    let row: Vec<(usize, f64)> = nodes
-                        .iter()
-                        .enumerate()
-                        .filter_map(|(n, x)| {
-                            let w = kernel(dist(q, x), radius);
-                            (w > 0.0).then_some((n, w))
-                        })
-                        .collect();
-                    let sum: f64 = row.iter().map(|(_, w)| w).sum();
-                    if row.is_empty() || sum <= 0.0 {
-                        return Err(MappingError::Orphan {
-                            index: i,
-                            x: q[0],
-                            y: q[1],
-                            z: q[2],
-                            radius,
-                        });
-                    }
-                    for (n, w) in row {
-                        *acc.entry(n).or_insert(0.0) += sw * w / sum;
-                    }
-                }
-                // Renormalize so the row sums to one to the last bit.
-                let total: f64 = acc.values().sum();
-                Ok(acc.into_iter().map(|(n, w)| (n, w / total)).collect())
-            })
+            .map(|i| row(i, &samples(i), nodes, parts, radius))
             .collect();
         let mut offsets = Vec::with_capacity(n_particles + 1);
         let mut cols = Vec::new();
@@ -293,7 +399,7 @@ impl Kfbi {
             }
             offsets.push(cols.len());
         }
-        unreached(nodes, &cols, radius)?;
+        unreached(nodes, &cols, radius, parts)?;
         Ok(Self {
             offsets,
             nodes: cols,
@@ -591,6 +697,86 @@ mod tests {
             assert!((c[0] - 0.1).abs() < 1e-14 && (c[1] + 0.2).abs() < 1e-14);
             assert!((c[2] - 0.3).abs() < 1e-14);
         }
+    }
+
+    /// Two structures on top of each other (their nodes at the same
+    /// places, well within each other's radius): each particle takes only
+    /// its own structure's displacement, and each structure receives
+    /// exactly its own particles' total force.
+    #[test]
+    fn parts_keep_two_coincident_structures_apart() {
+        let line: Vec<[f64; 3]> = (0..=10).map(|k| [0.01 * k as f64, 0.0, 0.0]).collect();
+        let nodes: Vec<[f64; 3]> = line.iter().chain(&line).copied().collect();
+        let node_parts: Vec<u32> = (0..nodes.len()).map(|n| u32::from(n > 10)).collect();
+        let pts: Vec<[f64; 3]> = (0..20)
+            .map(|k| [0.0025 + 0.005 * k as f64, 0.001, 0.0])
+            .collect();
+        let particles: Vec<[f64; 3]> = pts.iter().chain(&pts).copied().collect();
+        let particle_parts: Vec<u32> = (0..40).map(|i| u32::from(i >= 20)).collect();
+        let normals = vec![[0.0, 1.0, 0.0]; 40];
+        let areas = vec![0.005; 40];
+        let patches = Patches {
+            points: &particles,
+            normals: &normals,
+            areas: &areas,
+            dim: 2,
+        };
+        let parts = Parts {
+            particles: &particle_parts,
+            nodes: &node_parts,
+        };
+        let m = Kfbi::with_parts(patches, &nodes, parts, 0.015, 4).unwrap();
+        let nodal: Vec<f64> = (0..nodes.len())
+            .flat_map(|n| [0.0, if n > 10 { 2.0 } else { 1.0 }, 0.0])
+            .collect();
+        let mut pd = Vec::new();
+        m.nodes_to_particles(&nodal, &mut pd).unwrap();
+        for (i, d) in pd.chunks(3).enumerate() {
+            let want = if i >= 20 { 2.0 } else { 1.0 };
+            assert!((d[1] - want).abs() < 1e-14, "particle {i}: {}", d[1]);
+        }
+        let pf: Vec<f64> = (0..40)
+            .flat_map(|i| [0.0, if i >= 20 { 3.0 } else { 1.0 }, 0.0])
+            .collect();
+        let mut nf = Vec::new();
+        m.particles_to_nodes(&pf, &mut nf).unwrap();
+        let sum = |r: std::ops::Range<usize>| r.map(|n| nf[3 * n + 1]).sum::<f64>();
+        assert!((sum(0..11) - 20.0).abs() < 1e-12);
+        assert!((sum(11..22) - 60.0).abs() < 1e-12);
+        // Without parts the two structures would share every particle.
+        let mixed = Kfbi::with_patches(patches, &nodes, 0.015, 4).unwrap();
+        mixed.nodes_to_particles(&nodal, &mut pd).unwrap();
+        assert!((pd[1] - 1.5).abs() < 1e-12);
+    }
+
+    /// A part's particle that none of its own nodes sees names the part.
+    #[test]
+    fn an_orphan_of_a_part_names_it() {
+        let nodes = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]];
+        let particles = [[0.0, 0.0, 0.0], [0.0, 0.001, 0.0]];
+        let patches = Patches {
+            points: &particles,
+            normals: &[[0.0, 1.0, 0.0]; 2],
+            areas: &[0.001; 2],
+            dim: 2,
+        };
+        let parts = Parts {
+            particles: &[0, 1],
+            nodes: &[0, 1],
+        };
+        let e = Kfbi::with_parts(patches, &nodes, parts, 0.1, 1).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                MappingError::OrphanInPart {
+                    part: 1,
+                    index: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("structure 1"), "{e}");
     }
 
     #[test]

@@ -17,7 +17,7 @@
 
 use crate::acceleration::Accelerator;
 use crate::config::{CouplingConfig, OnMaxIterations, SchemeKind};
-use crate::kfbi::{pressure_forces, Kfbi, MappingError, Patches};
+use crate::kfbi::{pressure_forces, Kfbi, MappingError, Parts, Patches};
 use proto::{
     field, Advance, AdvanceReply, Configure, ConfigureReply, Field, InterfaceMesh, Participant,
     ParticipantError, Role, PROTOCOL_VERSION,
@@ -290,6 +290,17 @@ fn configure_reply(
             source,
         })?;
     let m = &reply.mesh;
+    if !m.parts.is_empty() && m.parts.len() != m.points.len() {
+        return Err(CouplingError::Reply {
+            role: role.as_str(),
+            window,
+            message: format!(
+                "interface mesh has {} points and {} parts (one per point, or none)",
+                m.points.len(),
+                m.parts.len()
+            ),
+        });
+    }
     if m.normals.len() != m.points.len() || m.areas.len() != m.points.len() {
         return Err(CouplingError::Reply {
             role: role.as_str(),
@@ -332,6 +343,56 @@ pub fn spacing(points: &[[f64; 3]]) -> f64 {
 
 fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The KFBI mapping between the fluid's interface `fm` and the
+/// structure's `sm`, with its radius and dimension. Both sides must have
+/// the same structures (parts).
+fn build_map(
+    fm: &InterfaceMesh,
+    sm: &InterfaceMesh,
+    cfg: &CouplingConfig,
+) -> Result<(Kfbi, f64, usize), CouplingError> {
+    let (nf, ns) = (fm.part_count(), sm.part_count());
+    if nf != ns {
+        return Err(CouplingError::Config {
+            key: "structure",
+            reason: format!(
+                "the fluid has {nf} flexible structure(s) (a flexible tank face or \
+                 [[fluid.flexible_body]] boxes) and the structure node serves {ns}: \
+                 give one [[structure]] per flexible body, in the same order"
+            ),
+        });
+    }
+    let radius = cfg
+        .radius
+        .unwrap_or_else(|| 1.5 * spacing(&sm.points).max(spacing(&fm.points)));
+    // 2D scenes lie in the x–y plane: every point and normal has z = 0.
+    let dim = if fm.points.iter().chain(&fm.normals).all(|p| p[2] == 0.0) {
+        2
+    } else {
+        3
+    };
+    let patches = Patches {
+        points: &fm.points,
+        normals: &fm.normals,
+        areas: &fm.areas,
+        dim,
+    };
+    let parts = Parts {
+        particles: &fm.parts,
+        nodes: &sm.parts,
+    };
+    let m = Kfbi::with_parts(patches, &sm.points, parts, radius, cfg.subsamples)?;
+    tracing::info!(
+        particles = m.particles(),
+        nodes = m.nodes(),
+        nnz = m.nnz(),
+        structures = ns,
+        radius,
+        "KFBI mapping built"
+    );
+    Ok((m, radius, dim))
 }
 
 impl Coupling {
@@ -383,33 +444,9 @@ impl Coupling {
         let mut nodes = 0;
         let (mut map_radius, mut map_dim) = (0.0, 3);
         if let (Some(f), Some(s)) = (&fluid, &structure) {
-            let fm: &InterfaceMesh = &f.reply.mesh;
-            let sm: &InterfaceMesh = &s.reply.mesh;
-            nodes = sm.len();
-            if !fm.is_empty() {
-                let radius = cfg
-                    .radius
-                    .unwrap_or_else(|| 1.5 * spacing(&sm.points).max(spacing(&fm.points)));
-                // 2D scenes lie in the x–y plane: every point and normal has z = 0.
-                let dim = if fm.points.iter().chain(&fm.normals).all(|p| p[2] == 0.0) {
-                    2
-                } else {
-                    3
-                };
-                let patches = Patches {
-                    points: &fm.points,
-                    normals: &fm.normals,
-                    areas: &fm.areas,
-                    dim,
-                };
-                let m = Kfbi::with_patches(patches, &sm.points, radius, cfg.subsamples)?;
-                tracing::info!(
-                    particles = m.particles(),
-                    nodes = m.nodes(),
-                    nnz = m.nnz(),
-                    radius,
-                    "KFBI mapping built"
-                );
+            nodes = s.reply.mesh.len();
+            if !f.reply.mesh.is_empty() {
+                let (m, radius, dim) = build_map(&f.reply.mesh, &s.reply.mesh, &cfg)?;
                 map = Some(m);
                 map_radius = radius;
                 map_dim = dim;
@@ -944,9 +981,14 @@ impl Coupling {
             areas: &fm.areas,
             dim: self.map_dim,
         };
-        self.map = Some(Kfbi::with_patches(
+        let parts = Parts {
+            particles: &fm.parts,
+            nodes: &sm.parts,
+        };
+        self.map = Some(Kfbi::with_parts(
             patches,
             &nodes,
+            parts,
             self.map_radius,
             self.cfg.subsamples,
         )?);
@@ -1084,13 +1126,7 @@ impl Coupling {
             // velocities count through their Δt-scaled share only.
             let r: Vec<f64> = xt.iter().zip(&x).map(|(a, b)| a - b).collect();
             let rn = norm(&r);
-            // Relative to |x̃|, or to |x| when x̃ = 0: a structure that comes
-            // back at rest (the fluid pushed nothing, e.g. every interface
-            // pressure clamped to 0) from a moved wall (x ≠ 0) is not
-            // converged (a residual relative to |x̃| alone would read 0).
-            let xn = norm(&xt);
-            let xn = if xn > 0.0 { xn } else { norm(&x) };
-            let rel = if xn > 0.0 { rn / xn } else { 0.0 };
+            let rel = self.relative_residual(&r, &xt, &x);
             k += 1;
             tracing::debug!(
                 window = self.window,
@@ -1162,6 +1198,40 @@ impl Coupling {
             x = self.accel.next(&x, &xt);
             self.acceleration_s += t0.elapsed().as_secs_f64();
         }
+    }
+
+    /// The relative residual |r| / |x̃| of an iterate, or |r| / |x| when
+    /// x̃ = 0: a structure that comes back at rest (the fluid pushed
+    /// nothing, e.g. every interface pressure clamped to 0) from a moved
+    /// wall (x ≠ 0) is not converged (a residual relative to |x̃| alone
+    /// would read 0). With several structures it is the largest of the
+    /// structures' own relative residuals, so a small structure converges
+    /// as tightly as a large one beside it (preCICE's multi-coupling
+    /// measures each interface's convergence the same way).
+    fn relative_residual(&self, r: &[f64], xt: &[f64], x: &[f64]) -> f64 {
+        let rel = |rn: f64, xtn: f64, xn: f64| {
+            let d = if xtn > 0.0 { xtn } else { xn };
+            if d > 0.0 {
+                rn / d
+            } else {
+                0.0
+            }
+        };
+        let parts = self.structure.as_ref().map(|s| &s.reply.mesh);
+        let Some(mesh) = parts.filter(|m| m.part_count() > 1) else {
+            return rel(norm(r), norm(xt), norm(x));
+        };
+        let n = 3 * mesh.len();
+        let mut sums = vec![[0.0f64; 3]; mesh.part_count()];
+        for j in 0..r.len() {
+            let s = &mut sums[mesh.part((j % n) / 3) as usize];
+            s[0] += r[j] * r[j];
+            s[1] += xt[j] * xt[j];
+            s[2] += x[j] * x[j];
+        }
+        sums.iter()
+            .map(|s| rel(s[0].sqrt(), s[1].sqrt(), s[2].sqrt()))
+            .fold(0.0, f64::max)
     }
 
     /// The coupler's state (for a restart file).

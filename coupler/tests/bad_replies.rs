@@ -25,6 +25,7 @@ fn square() -> InterfaceMesh {
     InterfaceMesh {
         normals: vec![[0.0, 0.0, 1.0]; 4],
         areas: vec![0.25; 4],
+        parts: Vec::new(),
         points,
     }
 }

@@ -44,6 +44,7 @@ impl Participant for Oscillators {
                 points: self.nodes.clone(),
                 normals: vec![[0.0, 0.0, 1.0]; n],
                 areas: vec![0.0; n],
+                parts: Vec::new(),
             },
             probes: vec!["x0".into()],
             dt_max: self.dt_max,
@@ -147,6 +148,7 @@ impl Participant for AddedMassFluid {
                 // positive pressure pushes the wall towards +z.
                 normals: vec![[0.0, 0.0, -1.0]; n],
                 areas: vec![self.area; n],
+                parts: Vec::new(),
             },
             probes: vec![],
             dt_max: 1e-3,

@@ -986,30 +986,23 @@ impl FluidSection {
         Ok(())
     }
 
-    /// The flexible body: one box (the structure node serves one structure),
-    /// not beside a flexible tank face, at least two spacings thick in
-    /// every direction (a wall layer on each side), inside the tank and
-    /// overlapping no obstacle (touching one is how a gate hangs from a wall).
+    /// The flexible bodies, each a box with a structure of its own: not
+    /// beside a flexible tank face, at least two spacings thick in every
+    /// direction (a wall layer on each side), inside the tank, apart from
+    /// the other bodies and overlapping no obstacle (touching one is how a
+    /// gate hangs from a wall).
     fn check_bodies(&self, doc: &SceneDoc) -> Result<(), SceneError> {
         let dim = self.dim();
         let l0 = self.spacing;
         let (lo, hi) = self.tank_box();
         let eps = self.box_eps();
-        if self.flexible_body.len() > 1 {
-            return Err(doc.invalid(
-                "fluid.flexible_body",
-                format!(
-                    "{} bodies given: a scene has one flexible structure, so at most one body",
-                    self.flexible_body.len()
-                ),
-            ));
-        }
         if !self.flexible_body.is_empty() && self.tank.flexible_wall.is_some() {
             return Err(doc.invalid(
                 "fluid.flexible_body",
-                "a scene has one flexible structure: set fluid.tank.flexible_wall or a flexible body, not both",
+                "the structures of a scene are either one flexible tank face or flexible bodies: set fluid.tank.flexible_wall or bodies, not both",
             ));
         }
+        let mut boxes: Vec<([f64; 3], [f64; 3])> = Vec::new();
         for (i, b) in self.flexible_body.iter().enumerate() {
             let key = format!("fluid.flexible_body[{i}]");
             let bmin = vec_dim(doc, &format!("{key}.min"), &b.min, dim)?;
@@ -1025,6 +1018,16 @@ impl FluidSection {
                     return Err(doc.invalid(key, "the flexible body lies outside the tank"));
                 }
             }
+            // Touching bodies would share their shell particles.
+            for (j, (omin, omax)) in boxes.iter().enumerate() {
+                if boxes_overlap(&bmin, &bmax, omin, omax, dim, -eps) {
+                    return Err(doc.invalid(
+                        key,
+                        format!("the flexible body overlaps or touches fluid.flexible_body[{j}]: each body is its own structure, apart from the others"),
+                    ));
+                }
+            }
+            boxes.push((bmin, bmax));
             for (j, o) in self.obstacle.iter().enumerate() {
                 let omin = vec_dim(doc, &format!("fluid.obstacle[{j}].min"), &o.min, dim)?;
                 let omax = vec_dim(doc, &format!("fluid.obstacle[{j}].max"), &o.max, dim)?;

@@ -41,6 +41,9 @@ pub struct Generated {
     /// Unit normal of each interface particle into the fluid, by interface
     /// index: the face's normal, or a body's face nearest to the particle.
     pub iface_normal: Vec<[f64; 3]>,
+    /// The structure each interface particle belongs to, by interface
+    /// index: 0 for the flexible face, the body's index for a flexible body.
+    pub iface_part: Vec<u32>,
     /// Cells per axis of the tank interior.
     pub cells: [i64; 3],
 }
@@ -67,10 +70,10 @@ pub fn generate(f: &FluidSection) -> Generated {
     // floor(re) shells behind it dummy, deeper ones dropped.
     let shells = f.kernel.re_density.floor() as i64;
     for b in &f.obstacle {
-        add_obstacle(&mut g, &lat, b, shells, false);
+        add_obstacle(&mut g, &lat, b, shells, None);
     }
-    for b in &f.flexible_body {
-        add_obstacle(&mut g, &lat, b, shells, true);
+    for (part, b) in f.flexible_body.iter().enumerate() {
+        add_obstacle(&mut g, &lat, b, shells, Some(part as u32));
     }
     g
 }
@@ -210,12 +213,14 @@ impl Lattice {
 }
 
 impl Generated {
-    /// Numbers the next interface particle, its normal into the fluid along
-    /// `axis`, on the positive side if `positive`; returns its index.
-    fn new_interface(&mut self, axis: usize, positive: bool) -> u32 {
+    /// Numbers the next interface particle of structure `part`, its normal
+    /// into the fluid along `axis`, on the positive side if `positive`;
+    /// returns its index.
+    fn new_interface(&mut self, axis: usize, positive: bool, part: u32) -> u32 {
         let mut n = [0.0; 3];
         n[axis] = if positive { 1.0 } else { -1.0 };
         self.iface_normal.push(n);
+        self.iface_part.push(part);
         self.n_interface += 1;
         (self.n_interface - 1) as u32
     }
@@ -292,7 +297,7 @@ fn add_tank_walls(g: &mut Generated, lat: &Lattice, boundary: &[([i64; 3], i64)]
         let id = g.pos.len() as u32;
         let p = if let (Some(true), Some(fc)) = (lat.patch_of(idx), lat.face) {
             let (a, max_side) = fc.axis_side();
-            let k = g.new_interface(a, !max_side);
+            let k = g.new_interface(a, !max_side, 0);
             iface_of_wall.insert(idx, k);
             k
         } else {
@@ -358,7 +363,13 @@ pub(crate) fn obstacle_cells(
 /// `flexible` box (a flexible body) numbers its shell as interface
 /// particles, each with its nearest face's outward normal, and its dummies
 /// follow their parent's.
-fn add_obstacle(g: &mut Generated, lat: &Lattice, b: &BlockSpec, shells: i64, flexible: bool) {
+fn add_obstacle(
+    g: &mut Generated,
+    lat: &Lattice,
+    b: &BlockSpec,
+    shells: i64,
+    flexible: Option<u32>,
+) {
     let dim = lat.dim;
     let (a0, a1) = obstacle_cells(b, &lat.lo, lat.l0, dim);
     let zr = if dim == 3 { a0[2]..=a1[2] } else { 0..=0 };
@@ -371,10 +382,9 @@ fn add_obstacle(g: &mut Generated, lat: &Lattice, b: &BlockSpec, shells: i64, fl
                 let (s, best) = nearest_face(idx, a0, a1, dim);
                 if s == 0 {
                     let id = g.pos.len() as u32;
-                    let k = if flexible {
-                        g.new_interface(best.0, best.1 == a1[best.0])
-                    } else {
-                        NONE
+                    let k = match flexible {
+                        Some(part) => g.new_interface(best.0, best.1 == a1[best.0], part),
+                        None => NONE,
                     };
                     g.push(lat.centre(idx), Kind::Wall, id, k);
                     shell_ids.insert(idx, id);

@@ -50,6 +50,8 @@ pub struct Params {
     /// Each interface particle's normal into the fluid (the face's, or
     /// a flexible body's face nearest to it).
     pub interface_normals: Vec<[f64; 3]>,
+    /// Each interface particle's structure (`Generated::iface_part`).
+    pub interface_parts: Vec<u32>,
     /// The polygon walls (`fluid.walls = "polygons"`); None: particle walls.
     pub polygons: Option<Polygons>,
 }
@@ -98,6 +100,7 @@ impl Params {
             normal: face_normal(face),
             n_interface: gen.n_interface,
             interface_normals: gen.iface_normal.clone(),
+            interface_parts: gen.iface_part.clone(),
             polygons,
         }
     }

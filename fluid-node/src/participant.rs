@@ -134,10 +134,18 @@ impl FluidParticipant {
         let points = fluid.interface_points();
         let p = &fluid.params;
         let area = if p.dim == 3 { p.l0 * p.l0 } else { p.l0 };
+        // Parts only for a scene with several structures (one structure's
+        // mesh stays as it was).
+        let several = p.interface_parts.iter().any(|&k| k > 0);
         InterfaceMesh {
             normals: p.interface_normals.clone(),
             areas: vec![area; points.len()],
             points,
+            parts: if several {
+                p.interface_parts.clone()
+            } else {
+                Vec::new()
+            },
         }
     }
 }

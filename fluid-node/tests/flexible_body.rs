@@ -100,6 +100,27 @@ fn the_body_shell_is_the_interface_with_its_faces_normals() {
     }
 }
 
+/// Two bodies are two structures: each shell is its own part of the
+/// interface (54 particles each, part 0 then part 1, in the scene's order),
+/// while one body sends no parts at all.
+#[test]
+fn two_bodies_are_two_parts_of_the_interface() {
+    let (_, one) = configure(PLATE);
+    assert!(one.mesh.parts.is_empty());
+    let two = PLATE.replace(
+        "min = [0.18, 0.0]\nmax = [0.22, 0.25]",
+        "min = [0.08, 0.0]\nmax = [0.12, 0.25]\n[[fluid.flexible_body]]\nmin = [0.28, 0.0]\nmax = [0.32, 0.25]",
+    );
+    let (_, rep) = configure(&two);
+    assert_eq!(rep.mesh.len(), 2 * 54);
+    assert_eq!(rep.mesh.parts.len(), rep.mesh.len());
+    for (k, (x, part)) in rep.mesh.points.iter().zip(&rep.mesh.parts).enumerate() {
+        let want = u32::from(x[0] > 0.2);
+        assert_eq!(*part, want, "interface particle {k} at {x:?}");
+    }
+    assert_eq!(rep.mesh.parts.iter().filter(|p| **p == 0).count(), 54);
+}
+
 /// The body moves as the field says: every one of its particles, wall and
 /// dummy, sits at its rest position plus the displacement.
 #[test]
@@ -202,9 +223,14 @@ fn bad_bodies_are_refused_with_the_key() {
             "2 values",
         ),
         (
-            "fluid.flexible_body=[{min=[0.1,0.0],max=[0.13,0.2]},{min=[0.2,0.0],max=[0.23,0.2]}]",
-            "fluid.flexible_body",
-            "one flexible structure",
+            "fluid.flexible_body=[{min=[0.1,0.0],max=[0.13,0.2]},{min=[0.12,0.1],max=[0.15,0.2]}]",
+            "fluid.flexible_body[1]",
+            "overlaps or touches fluid.flexible_body[0]",
+        ),
+        (
+            "fluid.flexible_body=[{min=[0.1,0.0],max=[0.13,0.2]},{min=[0.13,0.0],max=[0.16,0.2]}]",
+            "fluid.flexible_body[1]",
+            "overlaps or touches fluid.flexible_body[0]",
         ),
         (
             "fluid.tank.flexible_wall=\"x_max\"",

@@ -238,6 +238,7 @@ mod tests {
                 points: vec![[0.0; 3]; 2],
                 normals: vec![[1.0, 0.0, 0.0]; 2],
                 areas: vec![0.5; 2],
+                parts: Vec::new(),
             },
             probes: vec![],
             dt_max: f64::INFINITY,

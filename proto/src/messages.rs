@@ -168,6 +168,12 @@ pub struct InterfaceMesh {
     pub points: Vec<[f64; 3]>,
     pub normals: Vec<[f64; 3]>,
     pub areas: Vec<f64>,
+    /// Optional: the structure each point belongs to (0, 1, … in the
+    /// scene's order of structures), for a scene with several. The coupler
+    /// maps a fluid point only to structure points of the same part. Absent
+    /// means every point is in part 0.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub parts: Vec<u32>,
 }
 
 impl InterfaceMesh {
@@ -176,6 +182,14 @@ impl InterfaceMesh {
     }
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
+    }
+    /// Part of point `i` (0 when the mesh has no parts).
+    pub fn part(&self, i: usize) -> u32 {
+        self.parts.get(i).copied().unwrap_or(0)
+    }
+    /// Number of parts (1 when the mesh has none).
+    pub fn part_count(&self) -> usize {
+        self.parts.iter().max().map_or(1, |m| *m as usize + 1)
     }
 }
 

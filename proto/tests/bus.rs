@@ -70,6 +70,7 @@ impl Participant for Toy {
                 points: (0..n).map(|i| [i as f64, 0.0, 0.0]).collect(),
                 normals: vec![[0.0, 0.0, 1.0]; n],
                 areas: vec![0.5; n],
+                parts: Vec::new(),
             },
             probes: vec!["x0".into()],
             dt_max: f64::INFINITY,

@@ -286,6 +286,7 @@ proptest! {
                     points: vec![[0.0, 1.0, 2.0]; 3],
                     normals: vec![[0.0, 0.0, 1.0]; 3],
                     areas: vec![0.5; 3],
+                    parts: Vec::new(),
                 },
                 probes: vec!["p".into()],
                 dt_max: f64::INFINITY,
@@ -443,6 +444,7 @@ fn mesh() -> proto::InterfaceMesh {
         points: (0..N).map(|i| [i as f64, 0.5, 0.0]).collect(),
         normals: vec![[0.0, 0.0, 1.0]; N],
         areas: vec![0.25; N],
+        parts: Vec::new(),
     }
 }
 

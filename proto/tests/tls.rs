@@ -134,6 +134,7 @@ impl Participant for Counting {
                 points: vec![[0.0; 3]],
                 normals: vec![[0.0, 0.0, 1.0]],
                 areas: vec![1.0],
+                parts: Vec::new(),
             },
             probes: Vec::new(),
             dt_max: f64::INFINITY,
