@@ -987,8 +987,8 @@ impl FluidSection {
     }
 
     /// The flexible bodies, each a box with a structure of its own: not
-    /// beside a flexible tank face, at least two spacings thick in every
-    /// direction (a wall layer on each side), inside the tank, apart from
+    /// beside a flexible tank face, thicker than the kernel's reach in every
+    /// direction (floor(re) + 1 spacings), inside the tank, apart from
     /// the other bodies and overlapping no obstacle (touching one is how a
     /// gate hangs from a wall).
     fn check_bodies(&self, doc: &SceneDoc) -> Result<(), SceneError> {
@@ -1003,15 +1003,21 @@ impl FluidSection {
             ));
         }
         let mut boxes: Vec<([f64; 3], [f64; 3])> = Vec::new();
+        // A shell particle's kernel must not reach the water beyond the
+        // body: a body two spacings thick under a 2.1-spacing kernel bent
+        // 21–24 % less than its cantilever under the net hydrostatic load
+        // (three spacings: within 3.6 %, coupler/tests/two_structures.rs).
+        let reach = self.kernel.re_density.max(self.kernel.re_laplacian);
+        let cells = reach.floor() + 1.0;
         for (i, b) in self.flexible_body.iter().enumerate() {
             let key = format!("fluid.flexible_body[{i}]");
             let bmin = vec_dim(doc, &format!("{key}.min"), &b.min, dim)?;
             let bmax = vec_dim(doc, &format!("{key}.max"), &b.max, dim)?;
             for a in 0..dim {
-                if bmax[a] - bmin[a] < 2.0 * l0 - eps {
+                if bmax[a] - bmin[a] < cells * l0 - eps {
                     return Err(doc.invalid(
                         format!("{key}.max"),
-                        format!("the body is {:.4} m thick along axis {a}: it must be at least two spacings ({:.4} m) thick in every direction, a wall layer on each side", bmax[a] - bmin[a], 2.0 * l0),
+                        format!("the body is {:.4} m thick along axis {a}: it must be at least {cells} spacings ({:.4} m) thick in every direction, so that no particle's kernel (radius {reach} spacings) reaches through it to the water on its other side", bmax[a] - bmin[a], cells * l0),
                     ));
                 }
                 if bmin[a] < lo[a] - eps || bmax[a] > hi[a] + eps {

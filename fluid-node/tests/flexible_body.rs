@@ -210,7 +210,12 @@ fn bad_bodies_are_refused_with_the_key() {
         (
             "fluid.flexible_body=[{min=[0.18,0.0],max=[0.19,0.25]}]",
             "fluid.flexible_body[0].max",
-            "two spacings",
+            "at least 3 spacings",
+        ),
+        (
+            "fluid.flexible_body=[{min=[0.18,0.0],max=[0.2,0.25]}]",
+            "fluid.flexible_body[0].max",
+            "reaches through it",
         ),
         (
             "fluid.flexible_body=[{min=[0.18,0.0],max=[0.22,0.35]}]",

@@ -419,13 +419,15 @@ fn report_error(e: &CouplingError) -> ExitCode {
         CouplingError::Participant { source, .. } if source.kind == proto::ErrorKind::Config => {
             EXIT_INPUT
         }
-        // The interface does not map: the structure does not cover the
-        // flexible wall or body, reaches beyond it (or has no nodes), a
-        // fault of the scene.
+        // The interface does not map: a structure does not cover its
+        // flexible wall or body, reaches beyond it (or has no nodes), or
+        // the two sides count different structures, a fault of the scene.
         CouplingError::Config { .. }
         | CouplingError::Mapping(
             MappingError::Orphan { .. }
             | MappingError::Unreached { .. }
+            | MappingError::OrphanInPart { .. }
+            | MappingError::UnreachedInPart { .. }
             | MappingError::NoNodes
             | MappingError::Radius(_),
         )
