@@ -159,6 +159,11 @@ fn gamma() -> f64 {
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct StructureSection {
+    /// The structure's name in a scene with several (`[[structure]]`);
+    /// default `structure0`, `structure1`, … by index. Accepted, and
+    /// optional, in a single `[structure]` too.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
     /// `plate` (Kirchhoff, 3D scenes) or `beam` (Euler–Bernoulli, 2D scenes).
     pub kind: StructureKind,
     /// Corner (plate) or first end (beam) in scene coordinates, m. Default origin.
@@ -237,8 +242,10 @@ fn nu_default() -> f64 {
     0.3
 }
 
-/// A whole structure-only scene, as the binary and the participant read it.
-/// Sections owned by other nodes are accepted and ignored.
+/// A whole structure-only scene with one structure, as a [`crate::Solver`]
+/// reads it. Sections owned by other nodes are accepted and ignored. A
+/// scene with several structures (`[[structure]]`) is split into one such
+/// scene per structure first ([`crate::several::split_scene`]).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StructureScene {

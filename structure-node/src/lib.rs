@@ -10,6 +10,7 @@
 //!   Newton–Raphson iterations; [`banded`]: the band LU of its systems.
 //! - [`config`]: the `[structure]` scene section.
 //! - [`solver`]: a model, its integrator and its state, driven by loads and probes.
+//! - [`several`]: several structures in one scene (`[[structure]]`), one solver each.
 //! - [`participant`]: `proto::Participant` for the coupler.
 //!
 //! Pure library: no files, sockets or global state.
@@ -25,12 +26,14 @@ pub mod model;
 pub mod newmark;
 pub mod newton;
 pub mod participant;
+pub mod several;
 pub mod solver;
 pub mod von_karman;
 
 pub use config::{parse_scene, StructureScene, StructureSection};
 pub use model::Model;
 pub use newmark::{Newmark, NewmarkParams, State};
+pub use several::Structures;
 pub use solver::Solver;
 
 /// Errors of the structure solver.

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 use structure_node::modal::lowest_modes;
-use structure_node::{Solver, StructureError};
+use structure_node::{StructureError, Structures};
 
 #[derive(Parser)]
 #[command(
@@ -103,27 +103,40 @@ fn command() -> Result<()> {
     }
 }
 
+/// The lowest `count` frequencies: one JSON array for a single structure;
+/// for several, an array of `{"structure": name, "hz": [...]}` in order.
 fn modes(path: &Path, count: usize, sets: &[String]) -> Result<()> {
     let doc = SceneDoc::load(path, sets)?;
-    let (solver, _) = Solver::from_doc(&doc)?;
-    let m = lowest_modes(&solver.model, count)?;
-    println!("{}", serde_json::to_string(&m.hz())?);
+    let (all, _) = Structures::from_doc(&doc)?;
+    let mut hz = Vec::with_capacity(all.len());
+    for solver in all.solvers() {
+        hz.push(lowest_modes(&solver.model, count)?.hz());
+    }
+    if let [one] = hz.as_slice() {
+        println!("{}", serde_json::to_string(one)?);
+        return Ok(());
+    }
+    let each: Vec<_> = (all.names().iter().zip(&hz))
+        .map(|(name, hz)| serde_json::json!({ "structure": name, "hz": hz }))
+        .collect();
+    println!("{}", serde_json::to_string(&each)?);
     Ok(())
 }
 
-fn write_snapshot(series: &mut PvdSeries, solver: &Solver) -> Result<()> {
-    let m = &solver.model;
+/// One VTK file of every structure: reference nodes, quads, displacement,
+/// velocity, deflection, von Mises stress.
+fn write_snapshot(series: &mut PvdSeries, all: &Structures) -> Result<()> {
     let to3 =
         |v: Vec<f64>| -> Vec<[f64; 3]> { v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect() };
-    let disp = to3(solver.nodal_displacement());
-    let vel = to3(solver.nodal_velocity());
-    let vm = solver.nodal_von_mises();
-    let w = solver.nodal_w();
+    let disp = to3(all.nodal_displacement());
+    let vel = to3(all.nodal_velocity());
+    let vm = all.nodal_von_mises();
+    let w = all.nodal_w();
     let path = series.next_path();
     write_vtp(
         &path,
-        &m.nodes,
-        &m.quads(),
+        &all.nodes(),
+        &all.quads(),
         &[
             PointData::Vector("displacement", &disp),
             PointData::Vector("velocity", &vel),
@@ -132,30 +145,31 @@ fn write_snapshot(series: &mut PvdSeries, solver: &Solver) -> Result<()> {
         ],
     )
     .with_context(|| format!("writing {}", path.display()))?;
-    series.push(solver.state.t)?;
+    series.push(all.t())?;
     Ok(())
 }
 
 fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
     let start = Instant::now();
     let doc = SceneDoc::load(path, sets)?;
-    let (mut solver, scene) = Solver::from_doc(&doc)?;
+    let (mut all, scenes) = Structures::from_doc(&doc)?;
+    let scene = scenes.first().context("the scene has no structure")?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut probes = ProbeWriter::create(out, solver.probe_names())
+    let mut probes = ProbeWriter::create(out, all.probe_names())
         .with_context(|| format!("creating {}/probes.csv", out.display()))?;
     let mut series = if scene.run.vtk {
         Some(PvdSeries::new(out, "plate"))
     } else {
         None
     };
-    let dt = solver.dt;
+    let dt = all.dt();
     let end = scene.run.end_time;
     let steps = (end / dt * (1.0 - 1e-12)).ceil().max(1.0) as u64;
     let every = (scene.run.output_interval / dt).round().max(1.0) as u64;
     let probe_every = (scene.run.probe_interval() / dt).round().max(1.0) as u64;
-    probes.push(0.0, &solver.probe_values())?;
+    probes.push(0.0, &all.probe_values())?;
     if let Some(s) = series.as_mut() {
-        write_snapshot(s, &solver)?;
+        write_snapshot(s, &all)?;
     }
     let mut status = "ok".to_string();
     let mut error = None;
@@ -168,7 +182,7 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
         } else {
             (dt, k as f64 * dt)
         };
-        if let Err(e) = solver.step_to(h, t_next) {
+        if let Err(e) = all.step_to(h, t_next) {
             status = "failed".into();
             error = Some(e);
             break;
@@ -176,11 +190,11 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
         done = k;
         let at_out = k % every == 0 || k == steps;
         if at_out || k % probe_every == 0 {
-            probes.push(solver.state.t, &solver.probe_values())?;
+            probes.push(all.t(), &all.probe_values())?;
         }
         if at_out {
             if let Some(s) = series.as_mut() {
-                write_snapshot(s, &solver)?;
+                write_snapshot(s, &all)?;
             }
         }
     }
@@ -190,12 +204,12 @@ fn solve(path: &Path, out: &Path, sets: &[String]) -> Result<()> {
         "name": scene.run.name,
         "wall_time_s": start.elapsed().as_secs_f64(),
         "steps": done,
-        "dofs": solver.nfree(),
-        "t_end": solver.state.t,
+        "dofs": all.nfree(),
+        "t_end": all.t(),
         "dt": dt,
-        "factorizations": solver.factorizations(),
-        "kinetic_energy": solver.kinetic_energy(),
-        "strain_energy": solver.strain_energy(),
+        "factorizations": all.factorizations(),
+        "kinetic_energy": all.kinetic_energy(),
+        "strain_energy": all.strain_energy(),
         "probes": probes.stats_json(),
     });
     write_summary(out, &summary)?;

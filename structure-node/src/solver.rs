@@ -332,33 +332,42 @@ fn probe_component(
     nodes: &[[f64; 3]],
     point: [f64; 3],
 ) -> Result<Option<(usize, usize)>, StructureError> {
-    let Some(name) = p.axis.as_deref() else {
+    let Some(axis) = probe_axis(doc, i, p)? else {
         return Ok(None);
-    };
-    let axis = match (p.kind, name) {
-        (ProbeKind::Displacement, "x") => 0,
-        (ProbeKind::Displacement, "y") => 1,
-        (ProbeKind::Displacement, "z") => 2,
-        (ProbeKind::Displacement, _) => {
-            return Err(doc
-                .invalid(
-                    format!("probe[{i}].axis"),
-                    format!("`{name}`: use \"x\", \"y\" or \"z\""),
-                )
-                .into())
-        }
-        _ => {
-            return Err(doc
-                .invalid(
-                    format!("probe[{i}].axis"),
-                    "only displacement probes of the structure take an axis",
-                )
-                .into())
-        }
     };
     let d2 = |q: &[f64; 3]| (0..3).map(|a| (q[a] - point[a]).powi(2)).sum::<f64>();
     let node = (0..nodes.len())
         .min_by(|&a, &b| d2(&nodes[a]).total_cmp(&d2(&nodes[b])))
         .ok_or_else(|| StructureError::Input("the structure has no nodes".into()))?;
     Ok(Some((node, axis)))
+}
+
+/// Structure probe `i`'s `axis` as a scene axis index (0, 1, 2), None
+/// without one; an error naming `probe[i].axis` for an unknown axis or a
+/// kind that takes none (only displacement probes do).
+pub fn probe_axis(
+    doc: &SceneDoc,
+    i: usize,
+    p: &scene::ProbeSpec,
+) -> Result<Option<usize>, StructureError> {
+    let Some(name) = p.axis.as_deref() else {
+        return Ok(None);
+    };
+    match (p.kind, name) {
+        (ProbeKind::Displacement, "x") => Ok(Some(0)),
+        (ProbeKind::Displacement, "y") => Ok(Some(1)),
+        (ProbeKind::Displacement, "z") => Ok(Some(2)),
+        (ProbeKind::Displacement, _) => Err(doc
+            .invalid(
+                format!("probe[{i}].axis"),
+                format!("`{name}`: use \"x\", \"y\" or \"z\""),
+            )
+            .into()),
+        _ => Err(doc
+            .invalid(
+                format!("probe[{i}].axis"),
+                "only displacement probes of the structure take an axis",
+            )
+            .into()),
+    }
 }
