@@ -8,11 +8,12 @@
 //! the implicit scheme must reach it: tolerance 5 % at three points (the MPS
 //! hydrostatic pressure itself is within 3 % of ρgH, fluid-node's tests).
 
+mod common;
+
 use coupler::config::{CouplingConfig, SchemeKind};
 use coupler::run::{run, Quiet, RunOptions};
 use coupler::scheme::Coupling;
 use fluid_node::participant::FluidParticipant;
-use fsi_tools::plots::Csv;
 use fsi_tools::stats::probe_stats;
 use scene::SceneDoc;
 use structure_node::participant::StructureParticipant;
@@ -57,49 +58,8 @@ struct Rest {
 }
 
 fn run_scheme(scheme: SchemeKind, sets: &[&str], ys: &[f64]) -> Rest {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../deploy/scenes/hydrostatic-2d-elastic-wall.toml"
-    );
-    let mut sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    sets.extend(["run.end_time=0.4".into(), "run.vtk=false".into()]);
-    let doc = SceneDoc::load(std::path::Path::new(path), &sets).unwrap();
-    let cfg = CouplingConfig {
-        scheme,
-        ..CouplingConfig::default()
-    };
-    let mut c = Coupling::new(
-        Some(Box::new(FluidParticipant::new())),
-        Some(Box::new(StructureParticipant::new())),
-        &doc.text,
-        0,
-        cfg,
-    )
-    .unwrap();
-    let opts = RunOptions {
-        sensor_smoothing: scene::SENSOR_SMOOTHING,
-        name: "hydrostatic-wall".into(),
-        end_time: 0.4,
-        output_interval: 0.01,
-        probe_interval: 0.01,
-        vtk: false,
-        out: None,
-        checkpoint_interval: 0,
-        resume: false,
-    };
-    let r = run(&mut c, &opts, &mut Quiet).unwrap();
-    assert_eq!(r.summary["status"], "ok");
-    // The rows as `coupler stats` reads them from probes.csv.
-    let csv = Csv {
-        header: std::iter::once("t".to_string())
-            .chain(r.probe_names.iter().cloned())
-            .collect(),
-        rows: r
-            .rows
-            .iter()
-            .map(|(t, v)| std::iter::once(*t).chain(v.iter().copied()).collect())
-            .collect(),
-    };
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let csv = common::resting_rows("hydrostatic-2d-elastic-wall.toml", scheme, &sets, 0.4);
     let stats = |from: f64, names: &[&str]| {
         let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
         probe_stats(&csv, "hydrostatic-wall", from, f64::INFINITY, &names).unwrap()

@@ -11,14 +11,10 @@
 //! tolerance, `hydrostatic_wall.rs`). A mapping that let one structure's
 //! particles load the other would put the first body's load on both.
 
-use coupler::config::{CouplingConfig, SchemeKind};
-use coupler::run::{run, Quiet, RunOptions};
-use coupler::scheme::Coupling;
-use fluid_node::participant::FluidParticipant;
-use fsi_tools::plots::Csv;
+mod common;
+
+use coupler::config::SchemeKind;
 use fsi_tools::stats::probe_stats;
-use scene::SceneDoc;
-use structure_node::participant::StructureParticipant;
 
 const RHO_G: f64 = 1000.0 * 9.81;
 
@@ -52,47 +48,7 @@ fn wet(depth: f64, eta: f64) -> f64 {
 
 /// The mean of each probe over the last 0.1 s of a 0.4 s run.
 fn run_scheme(scheme: SchemeKind, names: &[String]) -> Vec<f64> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../deploy/scenes/hydrostatic-2d-two-bodies.toml"
-    );
-    let sets = ["run.end_time=0.4".to_string(), "run.vtk=false".to_string()];
-    let doc = SceneDoc::load(std::path::Path::new(path), &sets).expect("the scene loads");
-    let cfg = CouplingConfig {
-        scheme,
-        ..CouplingConfig::default()
-    };
-    let mut c = Coupling::new(
-        Some(Box::new(FluidParticipant::new())),
-        Some(Box::new(StructureParticipant::new())),
-        &doc.text,
-        0,
-        cfg,
-    )
-    .expect("the two structures couple");
-    let opts = RunOptions {
-        sensor_smoothing: scene::SENSOR_SMOOTHING,
-        name: "two-bodies".into(),
-        end_time: 0.4,
-        output_interval: 0.01,
-        probe_interval: 0.01,
-        vtk: false,
-        out: None,
-        checkpoint_interval: 0,
-        resume: false,
-    };
-    let r = run(&mut c, &opts, &mut Quiet).expect("the run completes");
-    assert_eq!(r.summary["status"], "ok");
-    let csv = Csv {
-        header: std::iter::once("t".to_string())
-            .chain(r.probe_names.iter().cloned())
-            .collect(),
-        rows: r
-            .rows
-            .iter()
-            .map(|(t, v)| std::iter::once(*t).chain(v.iter().copied()).collect())
-            .collect(),
-    };
+    let csv = common::resting_rows("hydrostatic-2d-two-bodies.toml", scheme, &[], 0.4);
     probe_stats(&csv, "two-bodies", 0.3, f64::INFINITY, names)
         .expect("the probes are in the rows")
         .iter()
