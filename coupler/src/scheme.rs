@@ -345,6 +345,41 @@ fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
+/// The coarsest structure mesh the mapping accepts, in particle spacings
+/// (the median nearest-neighbour distances of a structure's nodes and of
+/// its particles). On the resting tank's clamped wall (`docs/structures.md`
+/// § Interface resolution) the deflection stays within 5 % of the beam's up
+/// to 7.5 spacings between nodes and is 9.7 % off at 10.
+pub const MAX_NODE_SPACING: f64 = 8.0;
+
+/// Refuse a structure whose interface nodes are too sparse for its
+/// particles: KFBI then spreads each node's load over more than
+/// [`MAX_NODE_SPACING`] particle spacings and the wall cannot take the shape
+/// the pressure gives it.
+fn check_resolution(fm: &InterfaceMesh, sm: &InterfaceMesh) -> Result<(), CouplingError> {
+    let of = |m: &InterfaceMesh, k: u32| -> Vec<[f64; 3]> {
+        (0..m.len())
+            .filter(|&i| m.part(i) == k)
+            .map(|i| m.points[i])
+            .collect()
+    };
+    for k in 0..sm.part_count() as u32 {
+        let (ds, df) = (spacing(&of(sm, k)), spacing(&of(fm, k)));
+        if df > 0.0 && ds > MAX_NODE_SPACING * df {
+            return Err(CouplingError::Config {
+                key: "structure.elements",
+                reason: format!(
+                    "structure {k}'s interface nodes are {ds:.4} m apart, {:.1} particle \
+                     spacings ({df:.4} m): the mapping accepts at most {MAX_NODE_SPACING}; \
+                     refine that structure's elements",
+                    ds / df
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The KFBI mapping between the fluid's interface `fm` and the
 /// structure's `sm`, with its radius and dimension. Both sides must have
 /// the same structures (parts).
@@ -364,6 +399,7 @@ fn build_map(
             ),
         });
     }
+    check_resolution(fm, sm)?;
     let radius = cfg
         .radius
         .unwrap_or_else(|| 1.5 * spacing(&sm.points).max(spacing(&fm.points)));

@@ -218,3 +218,37 @@ fn light_wall_explicit_fails_implicit_converges() {
     eprintln!("Aitken: mean iterations per window {mean:.2}");
     assert!(ok, "implicit Aitken should converge");
 }
+
+/// A structure mesh too coarse for the particles is refused naming the
+/// structure and the ratio: the resting tank's wall on 3 elements (nodes
+/// 0.1 m apart, 10 particle spacings) deflected 9.7 % off the beam's at
+/// y = 0.05 m; on 4 (7.5 spacings) within 4.8 %, which is accepted.
+#[test]
+fn a_structure_mesh_too_coarse_for_the_particles_is_refused() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/scenes/hydrostatic-2d-elastic-wall.toml"
+    );
+    let couple = |elements: &str| {
+        let sets = [format!("structure.elements=[{elements}]")];
+        let doc = SceneDoc::load(std::path::Path::new(path), &sets).expect("the scene loads");
+        Coupling::new(
+            Some(Box::new(FluidParticipant::new())),
+            Some(Box::new(StructureParticipant::new())),
+            &doc.text,
+            0,
+            CouplingConfig::default(),
+        )
+    };
+    let e = couple("3")
+        .err()
+        .expect("3 elements are refused")
+        .to_string();
+    assert!(
+        e.contains("structure.elements")
+            && e.contains("structure 0")
+            && e.contains("10.0 particle spacings"),
+        "{e}"
+    );
+    assert!(couple("4").is_ok());
+}
