@@ -35,7 +35,7 @@ pub use mps_kernel::w as kernel;
 pub enum MappingError {
     #[error("interpolation radius must be positive and finite, got {0}")]
     Radius(f64),
-    #[error("the structure does not cover the flexible wall or body: interface particle {index} at ({x:.4}, {y:.4}, {z:.4}) has no structure node within the interpolation radius {radius} m")]
+    #[error("the structure does not cover the flexible wall or body: interface particle {index} at ({x:.4}, {y:.4}, {z:.4}) has no structure node within the interpolation radius {radius} m (a body's shell lies half its thickness off the structure: set coupling.radius beyond that)")]
     Orphan {
         index: usize,
         x: f64,
@@ -53,7 +53,7 @@ pub enum MappingError {
         unreached: usize,
         nodes: usize,
     },
-    #[error("structure {part} does not cover its flexible body: interface particle {index} at ({x:.4}, {y:.4}, {z:.4}) has no node of structure {part} within the interpolation radius {radius} m")]
+    #[error("structure {part} does not cover its flexible body: interface particle {index} at ({x:.4}, {y:.4}, {z:.4}) has no node of structure {part} within the interpolation radius {radius} m (a body's shell lies half its thickness off the structure: set coupling.radius beyond that)")]
     OrphanInPart {
         part: u32,
         index: usize,
