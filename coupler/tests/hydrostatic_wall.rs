@@ -22,15 +22,6 @@ use structure_node::participant::StructureParticipant;
 const L: f64 = 0.3;
 const H: f64 = 0.2;
 
-/// The clamped–clamped beam of length `l`: deflection at u of a unit load at a.
-fn green(u: f64, a: f64, l: f64) -> f64 {
-    if u > a {
-        return green(l - u, l - a, l);
-    }
-    let b = l - a;
-    b * b * u * u * (3.0 * a * l - (2.0 * a + l) * u) / (6.0 * l * l * l)
-}
-
 /// Analytic deflection at height y of a beam over 0 ≤ y ≤ `l` (beam
 /// coordinate u = l − y from its top), loaded by ρ g (H − y) where wet.
 fn analytic(y: f64, l: f64) -> f64 {
@@ -43,7 +34,7 @@ fn analytic(y: f64, l: f64) -> f64 {
         // midpoint rule over the wetted height η ∈ [0, min(H, l)]
         let eta = (k as f64 + 0.5) * wet / n as f64;
         let q = 1000.0 * 9.81 * (H - eta);
-        s += green(u, l - eta, l) * q * wet / n as f64;
+        s += common::clamped_clamped(u, l - eta, l) * q * wet / n as f64;
     }
     s / ei
 }
@@ -59,7 +50,8 @@ struct Rest {
 
 fn run_scheme(scheme: SchemeKind, sets: &[&str], ys: &[f64]) -> Rest {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-    let csv = common::resting_rows("hydrostatic-2d-elastic-wall.toml", scheme, &sets, 0.4);
+    let path = common::shipped("hydrostatic-2d-elastic-wall.toml");
+    let csv = common::resting_rows(&path, scheme, &sets, 0.4);
     let stats = |from: f64, names: &[&str]| {
         let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
         probe_stats(&csv, "hydrostatic-wall", from, f64::INFINITY, &names).unwrap()

@@ -986,8 +986,8 @@ impl FluidSection {
         Ok(())
     }
 
-    /// The flexible bodies, each a box with a structure of its own: not
-    /// beside a flexible tank face, thicker than the kernel's reach in every
+    /// The flexible bodies, each a box with a structure of its own (after
+    /// the flexible tank face's, if there is one): thicker than the kernel's reach in every
     /// direction (floor(re) + 1 spacings), inside the tank, apart from
     /// the other bodies and overlapping no obstacle (touching one is how a
     /// gate hangs from a wall).
@@ -996,12 +996,6 @@ impl FluidSection {
         let l0 = self.spacing;
         let (lo, hi) = self.tank_box();
         let eps = self.box_eps();
-        if !self.flexible_body.is_empty() && self.tank.flexible_wall.is_some() {
-            return Err(doc.invalid(
-                "fluid.flexible_body",
-                "the structures of a scene are either one flexible tank face or flexible bodies: set fluid.tank.flexible_wall or bodies, not both",
-            ));
-        }
         let mut boxes: Vec<([f64; 3], [f64; 3])> = Vec::new();
         // A shell particle's kernel must not reach the water beyond the
         // body: a body two spacings thick under a 2.1-spacing kernel bent

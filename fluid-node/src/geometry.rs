@@ -42,7 +42,8 @@ pub struct Generated {
     /// index: the face's normal, or a body's face nearest to the particle.
     pub iface_normal: Vec<[f64; 3]>,
     /// The structure each interface particle belongs to, by interface
-    /// index: 0 for the flexible face, the body's index for a flexible body.
+    /// index: 0 for the flexible face, then the bodies in order (body k is
+    /// structure k, or k + 1 beside a flexible face).
     pub iface_part: Vec<u32>,
     /// Cells per axis of the tank interior.
     pub cells: [i64; 3],
@@ -72,8 +73,10 @@ pub fn generate(f: &FluidSection) -> Generated {
     for b in &f.obstacle {
         add_obstacle(&mut g, &lat, b, shells, None);
     }
-    for (part, b) in f.flexible_body.iter().enumerate() {
-        add_obstacle(&mut g, &lat, b, shells, Some(part as u32));
+    // Structure 0 is the flexible face's, if there is one; then the bodies'.
+    let first = u32::from(lat.face.is_some());
+    for (k, b) in f.flexible_body.iter().enumerate() {
+        add_obstacle(&mut g, &lat, b, shells, Some(first + k as u32));
     }
     g
 }

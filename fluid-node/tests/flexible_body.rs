@@ -121,6 +121,45 @@ fn two_bodies_are_two_parts_of_the_interface() {
     assert_eq!(rep.mesh.parts.iter().filter(|p| **p == 0).count(), 54);
 }
 
+/// A flexible tank face and a body: the face is structure 0 (its 30 wall
+/// particles on the x_max face of the 0.3 m tall wall), the body
+/// structure 1; moving the body leaves the face where it is.
+#[test]
+fn a_flexible_face_and_a_body_are_structures_0_and_1() {
+    let text = PLATE.replace(
+        "tank = { size = [0.4, 0.3] }",
+        "tank = { size = [0.4, 0.3], flexible_wall = \"x_max\" }",
+    );
+    let (mut p, rep) = configure(&text);
+    let face = rep.mesh.parts.iter().filter(|k| **k == 0).count();
+    let body = rep.mesh.parts.iter().filter(|k| **k == 1).count();
+    assert_eq!((face, body), (30, 54));
+    for (x, k) in rep.mesh.points.iter().zip(&rep.mesh.parts) {
+        assert_eq!(*k == 0, x[0] > 0.4, "interface point at {x:?} in part {k}");
+    }
+    // The body displaced by 2 mm, the face held: the face's particles stay.
+    let n = rep.mesh.len();
+    let mut d = vec![0.0; 3 * n];
+    for (i, k) in rep.mesh.parts.iter().enumerate() {
+        if *k == 1 {
+            d[3 * i] = 0.002;
+        }
+    }
+    let mut adv = held(n, (0.0, 0.005), [0.0; 3]);
+    adv.fields[0] = Field::new("displacement", 3, d);
+    p.advance(&adv).expect("the window advances");
+    let s = p.solver().expect("configured").state();
+    for i in 0..s.pos.len() {
+        if s.patch[i] != u32::MAX {
+            let want = if s.rest[i][0] > 0.4 { 0.0 } else { 0.002 };
+            assert!(
+                (s.pos[i][0] - s.rest[i][0] - want).abs() < 1e-12,
+                "particle {i}"
+            );
+        }
+    }
+}
+
 /// The body moves as the field says: every one of its particles, wall and
 /// dummy, sits at its rest position plus the displacement.
 #[test]
@@ -236,11 +275,6 @@ fn bad_bodies_are_refused_with_the_key() {
             "fluid.flexible_body=[{min=[0.1,0.0],max=[0.13,0.2]},{min=[0.13,0.0],max=[0.16,0.2]}]",
             "fluid.flexible_body[1]",
             "overlaps or touches fluid.flexible_body[0]",
-        ),
-        (
-            "fluid.tank.flexible_wall=\"x_max\"",
-            "fluid.flexible_body",
-            "not both",
         ),
         (
             "fluid.obstacle=[{min=[0.2,0.2],max=[0.3,0.3]}]",

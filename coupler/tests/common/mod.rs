@@ -8,16 +8,45 @@ use coupler::scheme::Coupling;
 use fluid_node::participant::FluidParticipant;
 use fsi_tools::plots::Csv;
 use scene::SceneDoc;
+use std::path::{Path, PathBuf};
 use structure_node::participant::StructureParticipant;
 
-/// Run `deploy/scenes/{scene}` to `end_time` with `scheme` and the
-/// overrides `sets` (no VTK), probes every 0.01 s; the rows with a `t`
-/// column.
-pub fn resting_rows(scene: &str, scheme: SchemeKind, sets: &[String], end_time: f64) -> Csv {
-    let path = format!("{}/../deploy/scenes/{scene}", env!("CARGO_MANIFEST_DIR"));
+/// A shipped scene's path.
+pub fn shipped(scene: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../deploy/scenes")
+        .join(scene)
+}
+
+/// The clamped–clamped beam of length `l`: deflection at u of a unit load
+/// at a (Roark: b = L − a, G = b² u² (3aL − (2a + L)u) / (6L³) for u ≤ a,
+/// and G(u, a) = G(L − u, L − a) beyond).
+#[allow(dead_code)]
+pub fn clamped_clamped(u: f64, a: f64, l: f64) -> f64 {
+    if u > a {
+        return clamped_clamped(l - u, l - a, l);
+    }
+    let b = l - a;
+    b * b * u * u * (3.0 * a * l - (2.0 * a + l) * u) / (6.0 * l * l * l)
+}
+
+/// The cantilever clamped at y = 0: deflection at y of a unit load at η
+/// (Roark: y² (3η − y) / 6 for y ≤ η, η² (3y − η) / 6 beyond).
+#[allow(dead_code)]
+pub fn cantilever(y: f64, eta: f64) -> f64 {
+    if y <= eta {
+        y * y * (3.0 * eta - y) / 6.0
+    } else {
+        eta * eta * (3.0 * y - eta) / 6.0
+    }
+}
+
+/// Run the scene at `path` to `end_time` with `scheme` and the overrides
+/// `sets` (no VTK), probes every 0.01 s; the rows with a `t` column.
+pub fn resting_rows(path: &Path, scheme: SchemeKind, sets: &[String], end_time: f64) -> Csv {
     let mut sets = sets.to_vec();
     sets.extend([format!("run.end_time={end_time}"), "run.vtk=false".into()]);
-    let doc = SceneDoc::load(std::path::Path::new(&path), &sets).expect("the scene loads");
+    let doc = SceneDoc::load(path, &sets).expect("the scene loads");
     let cfg = CouplingConfig {
         scheme,
         ..CouplingConfig::default()
@@ -32,7 +61,7 @@ pub fn resting_rows(scene: &str, scheme: SchemeKind, sets: &[String], end_time: 
     .expect("the scene couples");
     let opts = RunOptions {
         sensor_smoothing: scene::SENSOR_SMOOTHING,
-        name: scene.into(),
+        name: "resting".into(),
         end_time,
         output_interval: 0.01,
         probe_interval: 0.01,

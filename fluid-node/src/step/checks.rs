@@ -71,8 +71,12 @@ fn outward_displacement(p: &Params, s: &FluidState) -> f64 {
     let mut out_disp = 0.0f64;
     if let Some(fc) = p.face {
         let (a, max) = fc.axis_side();
-        for d in &s.patch_disp {
-            out_disp = out_disp.max(if max { d[a] } else { -d[a] });
+        let parts = &p.interface_parts;
+        for (k, d) in s.patch_disp.iter().enumerate() {
+            // The face's structure only (a body beside it is structure 1, …).
+            if parts.get(k).is_none_or(|&part| part == 0) {
+                out_disp = out_disp.max(if max { d[a] } else { -d[a] });
+            }
         }
     }
     out_disp

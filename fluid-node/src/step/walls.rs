@@ -46,8 +46,10 @@ impl FaceMap {
             m.across[m.n_across] = b;
             m.n_across += 1;
         }
+        // The face's wall particles: its structure's (part 0), not a body's.
+        let on_face = |k: u32| p.interface_parts.get(k as usize).is_none_or(|&s| s == 0);
         let walls: Vec<usize> = (0..rest.len())
-            .filter(|&i| kind[i] == Kind::Wall && patch[i] != NONE)
+            .filter(|&i| kind[i] == Kind::Wall && patch[i] != NONE && on_face(patch[i]))
             .collect();
         if walls.is_empty() {
             return Self::default();
