@@ -1,6 +1,7 @@
-//! Rigid obstacles from triangle meshes (`[[fluid.mesh]]`, STL read by the
-//! `stl_io` crate), for the polygon walls: a closed surface bounding a
-//! solid, checked when the scene is loaded, and its signed depth
+//! Rigid obstacles from triangle meshes (`[[fluid.mesh]]`: STL read by the
+//! `stl_io` crate, Wavefront OBJ by `tobj`), for the polygon walls: a
+//! closed surface bounding a solid, checked when the scene is loaded, and
+//! its signed depth
 //!
 //! s(x) = ±min_t dist(x, t),  + inside (|winding number| > ½), − outside,
 //!
@@ -29,10 +30,11 @@ pub struct Placement {
 }
 
 impl TriMesh {
-    /// Read the STL file `path` (binary or ASCII), placed by `at`, and
-    /// check it: closed (every edge shared by exactly two triangles), no
-    /// triangle with an area below `min_area`, inside `bounds`. Errors name
-    /// the file and the triangle (counted from 0 in file order).
+    /// Read the mesh file `path` (STL, binary or ASCII, or Wavefront OBJ,
+    /// by the extension), placed by `at`, and check it: closed (every edge
+    /// shared by exactly two triangles), no triangle with an area below
+    /// `min_area`, inside `bounds`. Errors name the file and the triangle
+    /// (counted from 0 in file order).
     pub fn load(
         path: &std::path::Path,
         at: Placement,
@@ -40,18 +42,14 @@ impl TriMesh {
         bounds: ([f64; 3], [f64; 3]),
     ) -> Result<Self, String> {
         let name = path.display().to_string();
-        let mut file = std::fs::File::open(path).map_err(|e| format!("{name}: {e}"))?;
-        let mesh = stl_io::read_stl(&mut file)
-            .map_err(|e| format!("{name}: not a readable STL file ({e})"))?;
-        if mesh.faces.is_empty() {
+        let (verts, faces) = read_faces(path, &name)?;
+        if faces.is_empty() {
             return Err(format!("{name}: no triangles"));
         }
-        let place = |v: &stl_io::Vertex| -> [f64; 3] {
-            std::array::from_fn(|a| at.scale * f64::from(v.0[a]) + at.offset[a])
-        };
-        let verts: Vec<[f64; 3]> = mesh.vertices.iter().map(place).collect();
-        let faces: Vec<[usize; 3]> = mesh.faces.iter().map(|f| f.vertices).collect();
-        let tris: Vec<[[f64; 3]; 3]> = faces.iter().map(|f| f.map(|k| verts[k])).collect();
+        let place =
+            |v: &[f64; 3]| -> [f64; 3] { std::array::from_fn(|a| at.scale * v[a] + at.offset[a]) };
+        let verts: Vec<[f64; 3]> = verts.iter().map(place).collect();
+        let tris = triangles(&name, &verts, &faces)?;
         check_areas(&name, &tris, min_area)?;
         check_closed(&name, &faces)?;
         let m = Self::from_triangles(name, tris);
@@ -115,6 +113,105 @@ impl TriMesh {
             -d2.sqrt()
         }
     }
+}
+
+/// The vertices (file units) and triangles of the file, read by its
+/// extension: `.stl` or `.obj`, in any case.
+fn read_faces(path: &std::path::Path, name: &str) -> Result<Faces, String> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("stl") => read_stl(path, name),
+        Some("obj") => read_obj(path, name),
+        _ => Err(format!(
+            "{name}: unknown mesh format; the accepted extensions are .stl (STL, binary or ASCII) and .obj (Wavefront OBJ)"
+        )),
+    }
+}
+
+/// Vertices and the triangles' vertex indices.
+type Faces = (Vec<[f64; 3]>, Vec<[usize; 3]>);
+
+/// The corners of each face.
+fn triangles(
+    name: &str,
+    verts: &[[f64; 3]],
+    faces: &[[usize; 3]],
+) -> Result<Vec<[[f64; 3]; 3]>, String> {
+    let corner = |k: usize, i: usize| {
+        verts.get(i).copied().ok_or_else(|| {
+            format!(
+                "{name}: triangle {k} refers to vertex {i} of {}",
+                verts.len()
+            )
+        })
+    };
+    faces
+        .iter()
+        .enumerate()
+        .map(|(k, f)| Ok([corner(k, f[0])?, corner(k, f[1])?, corner(k, f[2])?]))
+        .collect()
+}
+
+/// An STL file (binary or ASCII); `stl_io` merges the corners at the same
+/// position into one vertex.
+fn read_stl(path: &std::path::Path, name: &str) -> Result<Faces, String> {
+    let mut file = std::fs::File::open(path).map_err(|e| format!("{name}: {e}"))?;
+    let mesh = stl_io::read_stl(&mut file)
+        .map_err(|e| format!("{name}: not a readable STL file ({e})"))?;
+    let verts = mesh.vertices.iter().map(|v| v.0.map(f64::from)).collect();
+    let faces = mesh.faces.iter().map(|f| f.vertices).collect();
+    Ok((verts, faces))
+}
+
+/// A Wavefront OBJ file, its polygons triangulated as fans by `tobj`
+/// (a quad a b c d is a b c, a c d), points, lines and materials ignored.
+/// All its models (objects, groups) are one mesh: `tobj` numbers each
+/// model's vertices apart, so vertices at the same position are merged
+/// into one, as in an STL file.
+fn read_obj(path: &std::path::Path, name: &str) -> Result<Faces, String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("{name}: {e}"))?;
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        ignore_points: true,
+        ignore_lines: true,
+        ..Default::default()
+    };
+    let no_materials = |_: &std::path::Path| Err(tobj::LoadError::OpenFileFailed);
+    let (models, _) =
+        tobj::load_obj_buf(&mut std::io::BufReader::new(file), &options, no_materials)
+            .map_err(|e| format!("{name}: not a readable OBJ file ({e})"))?;
+    let mut verts: Vec<[f64; 3]> = Vec::new();
+    let mut index: HashMap<[u64; 3], usize> = HashMap::new();
+    let mut faces = Vec::new();
+    for model in &models {
+        let mesh = &model.mesh;
+        let mut ids = Vec::with_capacity(mesh.positions.len() / 3);
+        for p in mesh.positions.chunks_exact(3) {
+            let v = [p[0], p[1], p[2]].map(f64::from);
+            // + 0.0 makes −0 and 0 one key.
+            let key = v.map(|x| (x + 0.0).to_bits());
+            let id = *index.entry(key).or_insert(verts.len());
+            if id == verts.len() {
+                verts.push(v);
+            }
+            ids.push(id);
+        }
+        for t in mesh.indices.chunks_exact(3) {
+            let id = |i: u32| {
+                ids.get(i as usize).copied().ok_or_else(|| {
+                    format!(
+                        "{name}: triangle {} refers to a vertex the file does not have",
+                        faces.len()
+                    )
+                })
+            };
+            faces.push([id(t[0])?, id(t[1])?, id(t[2])?]);
+        }
+    }
+    Ok((verts, faces))
 }
 
 /// Every undirected edge in exactly two triangles.
@@ -344,5 +441,158 @@ mod tests {
         let missing = tmp("missing.stl");
         let e = TriMesh::load(&missing, AT, 1e-8, TANK).expect_err("missing");
         assert!(e.contains("missing.stl"), "{e}");
+    }
+
+    /// The cube of `a_cube_has_the_box_distance` as OBJ text: its vertices
+    /// numbered as `box_triangles` does (x, y, z the bits 0, 1, 2), its
+    /// faces in the same order.
+    const OBJ_CUBE_VERTICES: &str = "\
+v 0.2 0.2 0.2
+v 0.4 0.2 0.2
+v 0.2 0.5 0.2
+v 0.4 0.5 0.2
+v 0.2 0.2 0.6
+v 0.4 0.2 0.6
+v 0.2 0.5 0.6
+v 0.4 0.5 0.6
+";
+    const OBJ_CUBE_TRIANGLES: &str = "\
+f 1 3 4
+f 1 4 2
+f 5 6 8
+f 5 8 7
+f 1 2 6
+f 1 6 5
+f 3 7 8
+f 3 8 4
+f 1 5 7
+f 1 7 3
+f 2 4 8
+f 2 8 6
+";
+
+    fn write_text(name: &str, text: &str) -> std::path::PathBuf {
+        let path = tmp(name);
+        std::fs::write(&path, text).expect("a temporary file");
+        path
+    }
+
+    /// Every coordinate of `a` within 1e-6 m of `b`'s (the f32 of an STL).
+    fn same_triangles(a: &TriMesh, b: &TriMesh) {
+        assert_eq!(a.tris.len(), b.tris.len());
+        for (k, (ta, tb)) in a.tris.iter().zip(&b.tris).enumerate() {
+            for (va, vb) in ta.iter().zip(tb) {
+                for (xa, xb) in va.iter().zip(vb) {
+                    assert!(
+                        (xa - xb).abs() < 1e-6,
+                        "triangle {k}: {ta:?} against {tb:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// The depth of `a` and `b` within 1e-6 m at points inside, on the
+    /// faces' sides, next to an edge and a corner.
+    fn same_depths(a: &TriMesh, b: &TriMesh) {
+        let points = [
+            [0.3, 0.35, 0.4],
+            [0.3, 0.25, 0.4],
+            [0.21, 0.49, 0.59],
+            [0.1, 0.35, 0.4],
+            [0.1, 0.1, 0.4],
+            [0.1, 0.1, 0.1],
+            [0.7, 0.9, 0.8],
+        ];
+        for x in points {
+            let (da, db) = (a.depth(&x), b.depth(&x));
+            assert!((da - db).abs() < 1e-6, "at {x:?}: {da} against {db}");
+        }
+    }
+
+    /// An OBJ cube is the STL cube: the same triangles in the same order
+    /// and the same depth, to the f32 rounding of the STL file (1e-6 m);
+    /// the extension is read in any case.
+    #[test]
+    fn an_obj_cube_is_the_stl_cube() {
+        let stl = tmp("cube-for-obj.stl");
+        write_stl(&stl, &box_triangles([0.2, 0.2, 0.2], [0.4, 0.5, 0.6])).expect("written");
+        let from_stl = TriMesh::load(&stl, AT, 1e-8, TANK).expect("the STL cube");
+        let text = format!("# a cube\n{OBJ_CUBE_VERTICES}{OBJ_CUBE_TRIANGLES}");
+        for name in ["cube.obj", "CUBE.OBJ"] {
+            let from_obj =
+                TriMesh::load(&write_text(name, &text), AT, 1e-8, TANK).expect("the OBJ cube");
+            same_triangles(&from_obj, &from_stl);
+            same_depths(&from_obj, &from_stl);
+            assert!(from_obj.file.ends_with(name));
+        }
+    }
+
+    /// Quads (with normal indices, a material library that is not there,
+    /// and the faces split over two objects that share vertices) are
+    /// triangulated as a b c, a c d: the triangles of `box_triangles`, a
+    /// closed cube.
+    #[test]
+    fn obj_quads_in_two_objects_are_triangulated_and_closed() {
+        let text = format!(
+            "mtllib missing.mtl\n{OBJ_CUBE_VERTICES}vn 0 0 -1\n\
+             o bottom\nusemtl steel\nf 1//1 3//1 4//1 2//1\nf 5 6 8 7\nf 1 2 6 5\n\
+             o top\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n"
+        );
+        let m = TriMesh::load(&write_text("quads.obj", &text), AT, 1e-8, TANK)
+            .expect("a closed cube of quads");
+        let cube = TriMesh::from_triangles(
+            "cube".into(),
+            box_triangles([0.2, 0.2, 0.2], [0.4, 0.5, 0.6]),
+        );
+        same_triangles(&m, &cube);
+        same_depths(&m, &cube);
+    }
+
+    /// An open OBJ (a face missing), a degenerate one (a quad's triangle
+    /// of zero area: triangle 4 after triangulation) and one without faces
+    /// are refused naming the file and the triangle.
+    #[test]
+    fn bad_obj_files_name_the_file_and_the_triangle() {
+        let open = format!("{OBJ_CUBE_VERTICES}{}", &OBJ_CUBE_TRIANGLES[..8 * 9]);
+        let e = TriMesh::load(&write_text("open.obj", &open), AT, 1e-8, TANK).expect_err("open");
+        assert!(
+            e.contains("open.obj: not closed: an edge of triangle"),
+            "{e}"
+        );
+
+        let quads = "f 1 3 4 2\nf 5 6 8 7\nf 1 2 2 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n";
+        let flat = format!("{OBJ_CUBE_VERTICES}{quads}");
+        let e = TriMesh::load(&write_text("degenerate.obj", &flat), AT, 1e-8, TANK)
+            .expect_err("degenerate");
+        assert!(
+            e.contains("degenerate.obj: triangle 4 is degenerate"),
+            "{e}"
+        );
+
+        let e = TriMesh::load(&write_text("empty.obj", OBJ_CUBE_VERTICES), AT, 1e-8, TANK)
+            .expect_err("no faces");
+        assert!(e.contains("empty.obj: no triangles"), "{e}");
+
+        let e = TriMesh::load(
+            &write_text("bad.obj", "v 0.1 0.1\nf 1 2 3\n"),
+            AT,
+            1e-8,
+            TANK,
+        )
+        .expect_err("unreadable");
+        assert!(e.contains("bad.obj: not a readable OBJ file"), "{e}");
+    }
+
+    /// A file of another format is refused naming the accepted extensions.
+    #[test]
+    fn other_extensions_are_refused_naming_the_accepted_ones() {
+        for name in ["cube.ply", "cube"] {
+            let e = TriMesh::load(&write_text(name, "ply\n"), AT, 1e-8, TANK).expect_err(name);
+            assert!(
+                e.contains(name) && e.contains(".stl") && e.contains(".obj"),
+                "{e}"
+            );
+        }
     }
 }
