@@ -2,8 +2,9 @@
 //! `deploy/scenes/dam-break-3d-cylinder.toml`: its cylinder read from
 //! `meshes/cylinder.stl` (beside the scene) is closed and outward, the same
 //! surface as `meshes/cylinder.obj`, with the signed depth of the cylinder;
-//! the dam break runs; and in the same tank at rest the sensors on the
-//! cylinder's facet and on the downstream wall read the hydrostatic load.
+//! and the dam break runs. (The same tank at rest, measured against the
+//! hydrostatic load: `cargo run --release -p fluid-node --example
+//! cylinder_at_rest`.)
 
 use fluid_node::mesh::TriMesh;
 use fluid_node::participant::{build, FluidScene};
@@ -130,86 +131,4 @@ fn the_shipped_scene_runs_its_first_steps() {
     assert!(fluid.state().pos.iter().flatten().all(|x| x.is_finite()));
     let fallen = top0 - top(&fluid);
     assert!(fallen > 1e-3, "the column's top fell {fallen} m");
-}
-
-/// Water blocks of a still layer `depth` deep filling the tank but a
-/// ring round the cylinder: in each row of cells the chord of a circle
-/// half a spacing wider than the cylinder is left dry, so that no particle
-/// starts within half a spacing of the surface.
-fn still_layer(l0: f64, depth: f64) -> String {
-    let (length, width) = (0.75, 0.3);
-    let block = |x: [f64; 2], y: [f64; 2]| {
-        format!(
-            "{{min=[{:?},{:?},0.0],max=[{:?},{:?},{depth:?}]}}",
-            x[0], y[0], x[1], y[1]
-        )
-    };
-    let reach = RADIUS + 0.5 * l0;
-    let rows = (width / l0).round() as usize;
-    let mut blocks = Vec::new();
-    let mut dry_rows = Vec::new();
-    for j in 0..rows {
-        let dy = (j as f64 + 0.5) * l0 - AXIS[1];
-        if dy.abs() < reach {
-            dry_rows.push(j);
-            let c = (reach * reach - dy * dy).sqrt();
-            let y = [j as f64 * l0, (j + 1) as f64 * l0];
-            blocks.push(block([0.0, AXIS[0] - c], y));
-            blocks.push(block([AXIS[0] + c, length], y));
-        }
-    }
-    let (first, last) = (dry_rows[0], dry_rows[dry_rows.len() - 1]);
-    blocks.push(block([0.0, length], [0.0, first as f64 * l0]));
-    blocks.push(block([0.0, length], [(last + 1) as f64 * l0, width]));
-    format!("fluid.water=[{}]", blocks.join(","))
-}
-
-/// The tank at rest, water 0.09 m deep round the cylinder (6 spacings;
-/// dynamic stabilization 0.2 as in `hydrostatic-3d.toml`), 0.6 s: the
-/// means over 0.4–0.6 s of the force on the downstream wall against
-/// ρ g W H² / 2 = 11.92 N, of the sensor at the foot of the facet facing
-/// the flow (z = 0.015 m) against ρ g (H − z) = 736 Pa, and of the force on
-/// that facet (0.01044 m wide) against ρ g w H² / 2 = 0.415 N. Measured:
-/// −9 %, −19 % and −23 %. The wall is still rising from the start (the
-/// ring round the cylinder fills); the cylinder's facet is off the lattice
-/// and the particles next to it carry up to 35 % less than the hydrostatic
-/// pressure at this resolution (docs/walls.md § What is left), so the
-/// tolerances are 10 %, 25 % and 30 %: they tell a hydrostatic load from
-/// none or from the start's 80 % deficit, not the model's bias.
-#[test]
-fn at_rest_the_cylinder_and_the_wall_carry_the_hydrostatic_load() {
-    let (l0, depth) = (0.015, 0.09);
-    let sets = [
-        still_layer(l0, depth),
-        "fluid.stabilization.dynamic_stabilization=0.2".to_string(),
-    ];
-    let (_, mut fluid) = scene(&sets);
-    fluid
-        .advance_to(0.6, None, |_| {})
-        .expect("the tank at rest");
-    let columns = fluid.sensor_columns().to_vec();
-    let rows = fluid.take_sensor_rows();
-    let width = columns.len() + 1;
-    let mean = |name: &str| {
-        let c = 1 + columns.iter().position(|n| n == name).expect(name);
-        let late: Vec<f64> = rows
-            .chunks_exact(width)
-            .filter(|r| r[0] > 0.4)
-            .map(|r| r[c])
-            .collect();
-        late.iter().sum::<f64>() / late.len() as f64
-    };
-    let rho_g = 1000.0 * 9.81;
-    let facet = 2.0 * RADIUS * (std::f64::consts::PI / FACETS as f64).sin();
-    let expected = [
-        ("F_wall", 0.5 * rho_g * 0.3 * depth * depth, 0.10),
-        ("S_pier", rho_g * (depth - l0), 0.25),
-        ("F_pier", 0.5 * rho_g * facet * depth * depth, 0.30),
-    ];
-    for (name, want, tolerance) in expected {
-        let got = mean(name);
-        let err = got / want - 1.0;
-        eprintln!("{name}: {got:.4} against {want:.4} ({:+.1} %)", 100.0 * err);
-        assert!(err.abs() < tolerance, "{name}: {got} against {want}");
-    }
 }

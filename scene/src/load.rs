@@ -85,6 +85,47 @@ impl SceneDoc {
         })
     }
 
+    /// The document with every relative `fluid.mesh[*].file` made absolute
+    /// against the scene file's folder: a scene sent as text (`configure`)
+    /// reaches a node without its folder. A document that was not read
+    /// from a file, or has no relative mesh path, is returned unchanged.
+    pub fn with_absolute_mesh_paths(&self) -> SceneDoc {
+        let path = Path::new(&self.file);
+        let Some(dir) = path.parent().filter(|_| path.is_file()) else {
+            return self.clone();
+        };
+        let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
+        let Ok(mut doc) = self.text.parse::<DocumentMut>() else {
+            return self.clone();
+        };
+        let mut changed = false;
+        let mut fix = |t: &mut dyn TableLike| {
+            let Some(f) = t.get("file").and_then(|v| v.as_str()) else {
+                return;
+            };
+            if Path::new(f).is_relative() {
+                let abs = dir.join(f).display().to_string();
+                t.insert("file", toml_edit::value(abs));
+                changed = true;
+            }
+        };
+        match doc.get_mut("fluid").and_then(|f| f.get_mut("mesh")) {
+            Some(Item::ArrayOfTables(a)) => a.iter_mut().for_each(|t| fix(t)),
+            Some(Item::Value(Value::Array(a))) => a
+                .iter_mut()
+                .filter_map(|v| v.as_inline_table_mut())
+                .for_each(|t| fix(t)),
+            _ => {}
+        }
+        if !changed {
+            return self.clone();
+        }
+        SceneDoc {
+            file: self.file.clone(),
+            text: doc.to_string(),
+        }
+    }
+
     /// Deserialize the whole document into `T`.
     pub fn parse<T: DeserializeOwned>(&self) -> Result<T, SceneError> {
         toml::from_str::<T>(&self.text).map_err(|e| {
@@ -376,6 +417,32 @@ mod tests {
     }
 
     const TEXT: &str = "[a]\nx = 1.0\nn = [2, 3]\n\n[[probe]]\nname = \"A\"\n";
+
+    /// Relative mesh files become absolute against the scene's folder;
+    /// absolute ones and scenes given as text stay as they are.
+    #[test]
+    fn mesh_paths_are_made_absolute_against_the_scene_folder() {
+        let dir = std::env::temp_dir().join(format!("scene-mesh-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text =
+            "[fluid]\n[[fluid.mesh]]\nfile = \"m/a.stl\"\n[[fluid.mesh]]\nfile = \"/abs/b.obj\"\n";
+        let path = dir.join("s.toml");
+        std::fs::write(&path, text).unwrap();
+        let doc = SceneDoc::load(&path, &[])
+            .unwrap()
+            .with_absolute_mesh_paths();
+        let abs = std::path::absolute(&dir).unwrap().join("m/a.stl");
+        assert!(
+            doc.text
+                .contains(&format!("{:?}", abs.display().to_string())),
+            "{}",
+            doc.text
+        );
+        assert!(doc.text.contains("\"/abs/b.obj\""), "{}", doc.text);
+        let inline = SceneDoc::from_text("<t>", text, &[]).unwrap();
+        assert_eq!(inline.with_absolute_mesh_paths().text, text);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn overrides_by_dotted_path() {

@@ -303,6 +303,9 @@ fn load_scene(args: &mut RunArgs) -> Result<Loaded> {
     if let Some(dir) = &args.resume {
         args.out = dir.clone();
     }
+    // The nodes get the scene as text: mesh files must not depend on their
+    // working directory.
+    let doc = doc.with_absolute_mesh_paths();
     let sc: CouplerScene = doc.parse()?;
     sc.run.validate(&doc)?;
     scene::validate_probes(&doc, &sc.probe)?;

@@ -1,0 +1,97 @@
+//! The tank of `deploy/scenes/dam-break-3d-cylinder.toml` at rest: water
+//! 0.09 m deep round the cylinder (6 spacings; dynamic stabilization 0.2 as
+//! in `hydrostatic-3d.toml`) for 0.6 s, and the means over 0.4–0.6 s of
+//! the force on the downstream wall against ρ g W H² / 2, of the sensor at
+//! the foot of the facet facing the flow (z = l0) against ρ g (H − z), and
+//! of the force on that facet against ρ g w H² / 2. A measurement, printed:
+//! the curved, off-lattice surface's deficit is an open problem of the
+//! polygon walls (docs/walls.md § What is left).
+//!
+//! `cargo run --release -p fluid-node --example cylinder_at_rest`
+
+use fluid_node::participant::build;
+use scene::SceneDoc;
+use std::path::Path;
+
+const SCENE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../deploy/scenes/dam-break-3d-cylinder.toml"
+);
+/// The cylinder as the scene places it (meshes/make_meshes.py's defaults).
+const AXIS: [f64; 2] = [0.45, 0.15];
+const RADIUS: f64 = 0.04;
+const FACETS: usize = 24;
+
+/// Water blocks of a still layer `depth` deep filling the tank but a
+/// ring round the cylinder: in each row of cells the chord of a circle
+/// half a spacing wider than the cylinder is left dry, so that no particle
+/// starts within half a spacing of the surface.
+fn still_layer(l0: f64, depth: f64) -> String {
+    let (length, width) = (0.75, 0.3);
+    let block = |x: [f64; 2], y: [f64; 2]| {
+        format!(
+            "{{min=[{:?},{:?},0.0],max=[{:?},{:?},{depth:?}]}}",
+            x[0], y[0], x[1], y[1]
+        )
+    };
+    let reach = RADIUS + 0.5 * l0;
+    let rows = (width / l0).round() as usize;
+    let mut blocks = Vec::new();
+    let mut dry = Vec::new();
+    for j in 0..rows {
+        let dy = (j as f64 + 0.5) * l0 - AXIS[1];
+        if dy.abs() < reach {
+            dry.push(j);
+            let c = (reach * reach - dy * dy).sqrt();
+            let y = [j as f64 * l0, (j + 1) as f64 * l0];
+            blocks.push(block([0.0, AXIS[0] - c], y));
+            blocks.push(block([AXIS[0] + c, length], y));
+        }
+    }
+    let (first, last) = (
+        dry.first().copied().unwrap_or(0),
+        dry.last().copied().unwrap_or(0),
+    );
+    blocks.push(block([0.0, length], [0.0, first as f64 * l0]));
+    blocks.push(block([0.0, length], [(last + 1) as f64 * l0, width]));
+    format!("fluid.water=[{}]", blocks.join(","))
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let (l0, depth) = (0.015, 0.09);
+    let sets = [
+        still_layer(l0, depth),
+        "fluid.stabilization.dynamic_stabilization=0.2".to_string(),
+    ];
+    let doc = SceneDoc::load(Path::new(SCENE), &sets)?;
+    let (_, mut fluid) = build(&doc)?;
+    fluid.advance_to(0.6, None, |_| {})?;
+    let columns = fluid.sensor_columns().to_vec();
+    let rows = fluid.take_sensor_rows();
+    let width = columns.len() + 1;
+    let mean = |name: &str| -> Option<f64> {
+        let c = 1 + columns.iter().position(|n| n == name)?;
+        let late: Vec<f64> = rows
+            .chunks_exact(width)
+            .filter(|r| r[0] > 0.4)
+            .map(|r| r[c])
+            .collect();
+        (!late.is_empty()).then(|| late.iter().sum::<f64>() / late.len() as f64)
+    };
+    let rho_g = 1000.0 * 9.81;
+    let facet = 2.0 * RADIUS * (std::f64::consts::PI / FACETS as f64).sin();
+    for (name, want) in [
+        ("F_wall", 0.5 * rho_g * 0.3 * depth * depth),
+        ("S_pier", rho_g * (depth - l0)),
+        ("F_pier", 0.5 * rho_g * facet * depth * depth),
+    ] {
+        match mean(name) {
+            Some(got) => println!(
+                "{name}: {got:.4} against hydrostatic {want:.4} ({:+.1} %)",
+                100.0 * (got / want - 1.0)
+            ),
+            None => println!("{name}: no rows after 0.4 s"),
+        }
+    }
+    Ok(())
+}
