@@ -126,3 +126,32 @@ fn a_structure_beyond_its_flexible_body_exits_2() {
         assert_eq!(summary(&out)["status"], "error");
     }
 }
+
+/// Several structures: a scene whose bodies and structures do not pair up
+/// (one body, two structures) and one whose second structure lies on the
+/// first body (its nodes see no particle of its own body) exit 2, naming
+/// the counts or the structure.
+#[test]
+fn structures_that_do_not_pair_with_their_bodies_exit_2() {
+    let plates = scene("two-plates-dam-break-2d.toml");
+    for (tag, set, why) in [
+        (
+            "count",
+            "fluid.flexible_body=[{min=[0.292,0.0],max=[0.304,0.08]}]",
+            "the fluid has 1 flexible structure(s)",
+        ),
+        (
+            "misplaced",
+            "structure.1.origin=[0.298,0.08]",
+            "structure 1",
+        ),
+    ] {
+        let out = scratch(&format!("exit-structures-{tag}"));
+        let mut cmd = Command::new(bin("coupler"));
+        cmd.arg("run").arg(&plates).arg("--out").arg(&out);
+        cmd.args(["--set", set, "--set", "probe=[]"]);
+        let e = refused(&mut cmd, "coupler run");
+        assert!(e.contains(why), "{tag}: {e}");
+        assert_eq!(summary(&out)["status"], "error");
+    }
+}
