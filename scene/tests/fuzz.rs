@@ -522,7 +522,8 @@ fn validate_solvers(doc: &SceneDoc) -> Result<(), SceneError> {
         sc.fluid.validate(doc)?;
     }
     if doc.has_section("structure") {
-        structure_node::Solver::from_doc(doc).map_err(|e| match e {
+        // Structures: one `[structure]` table or several `[[structure]]`.
+        structure_node::Structures::from_doc(doc).map_err(|e| match e {
             structure_node::StructureError::Scene(e) => e,
             other => doc.invalid("structure", other.to_string()),
         })?;
@@ -542,6 +543,8 @@ proptest! {
         bad in prop_oneof![Just("{ bad = 1 }"), Just("\"text\""), Just("[[1.0], [2.0]]"), Just("true")],
     ) {
         let (si, li, key) = &solver_keys()[ki];
+        // A structure's `name` is any string.
+        prop_assume!(!(key.ends_with(".name") && bad.starts_with('"')));
         let name = &scenes()[*si].0;
         let text = with_value(*si, *li, bad);
         let doc = match SceneDoc::from_text(name, &text, &[]) {

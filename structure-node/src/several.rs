@@ -25,7 +25,8 @@ pub struct Part {
     pub name: String,
     /// The scene with `structure` replaced by this structure's table and
     /// only its structure probes; `file` names the structure
-    /// (`"{file} structure[1] (right)"`), so its errors do.
+    /// (`"{file} structure[1] (right)"`) for the errors that are not
+    /// scene errors (a singular model, a numerical fault).
     pub doc: SceneDoc,
 }
 
@@ -237,35 +238,43 @@ fn probe_owners(
     Ok(owner)
 }
 
-/// A parse error of structure `k`'s document, moved to the scene: a key
-/// `structure…` becomes `structure[k]…`, the line and column are those of
-/// the key in the scene's text. Other errors (they name the structure
-/// through the document's `file`) are returned as they are.
+/// A scene error of structure `k`'s document, moved to the scene's file: a
+/// key `structure…` becomes `structure[k]…`; a parse error takes the line
+/// and column of the key in the scene's text. Other errors are returned as
+/// they are.
 fn relocate(e: SceneError, doc: &SceneDoc, k: usize) -> SceneError {
-    let SceneError::Parse {
-        key: Some(key),
-        message,
-        ..
-    } = &e
-    else {
-        return e;
-    };
-    let key = match key.strip_prefix("structure") {
+    let indexed = |key: &str| match key.strip_prefix("structure") {
         Some(rest) if rest.is_empty() || rest.starts_with(['.', '[']) => {
             format!("structure[{k}]{rest}")
         }
-        _ => key.clone(),
+        _ => key.to_string(),
     };
-    let Some(offset) = key_offset(&doc.text, &key) else {
-        return e;
-    };
-    let (line, column) = scene::load::line_col(&doc.text, offset);
-    SceneError::Parse {
-        file: doc.file.clone(),
-        line,
-        column,
-        key: Some(key),
-        message: message.clone(),
+    match &e {
+        // A check after parsing: the scene's own file, the indexed key.
+        SceneError::Invalid { key, reason, .. } => SceneError::Invalid {
+            file: doc.file.clone(),
+            key: indexed(key),
+            reason: reason.clone(),
+        },
+        SceneError::Parse {
+            key: Some(key),
+            message,
+            ..
+        } => {
+            let key = indexed(key);
+            let Some(offset) = key_offset(&doc.text, &key) else {
+                return e;
+            };
+            let (line, column) = scene::load::line_col(&doc.text, offset);
+            SceneError::Parse {
+                file: doc.file.clone(),
+                line,
+                column,
+                key: Some(key),
+                message: message.clone(),
+            }
+        }
+        _ => e,
     }
 }
 

@@ -321,7 +321,7 @@ fn line_of(text: &str, after: &str, start: &str) -> usize {
 fn bad_keys_inside_a_structure_name_it() {
     let e = error_of(&two("", "thickness = -0.01", "").replace("thickness = 0.015\n", ""));
     assert!(
-        e.contains("two.toml structure[1] (right)") && e.contains("key `structure.thickness`"),
+        e.starts_with("two.toml: key `structure[1].thickness`"),
         "{e}"
     );
     // Unknown key: the scene's own line and the indexed key.
@@ -339,17 +339,14 @@ fn bad_keys_inside_a_structure_name_it() {
         e.contains("key `structure[1].edges.u_min`") && e.contains("welded"),
         "{e}"
     );
-    // Without a name: the default one.
+    // Without names: the same indexed key.
     let text = scene_of(
         &[beam(None, 0.0, 0.01, ""), beam(None, 0.5, 0.0, "")],
         "",
         false,
     );
     let e = error_of(&text);
-    assert!(
-        e.contains("structure[1] (structure1)") && e.contains("structure.thickness"),
-        "{e}"
-    );
+    assert!(e.contains("key `structure[1].thickness`"), "{e}");
 }
 
 #[test]
