@@ -39,8 +39,11 @@ CASES=(
   "beam-cantilever|$s/beam-cantilever.toml|"
   "plate-center-load|$s/plate-center-load.toml|"
   "elastic-plate-dam-break-2d|$s/elastic-plate-dam-break-2d.toml|--set fluid.spacing=0.004 --set run.end_time=0.25"
-  "elastic-gate-2d|$s/elastic-gate-2d.toml|--set fluid.spacing=0.0025 --set run.end_time=0.1"
+  "elastic-gate-2d|$s/elastic-gate-2d.toml|--set fluid.spacing=0.00125 --set run.end_time=0.05"
   "elastic-plate-in-flow-3d|$s/elastic-plate-in-flow-3d.toml|--set run.end_time=0.22"
+  "hydrostatic-2d-two-bodies|$s/hydrostatic-2d-two-bodies.toml|--set run.end_time=0.2"
+  "two-plates-dam-break-2d|$s/two-plates-dam-break-2d.toml|--set fluid.spacing=0.004 --set run.end_time=0.25"
+  "dam-break-3d-cylinder|$s/dam-break-3d-cylinder.toml|--set run.end_time=0.3"
 )
 lines=()
 for c in "${CASES[@]}"; do
