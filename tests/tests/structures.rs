@@ -162,6 +162,8 @@ fn a_plate_spanning_a_3d_tank_meets_the_2d_published_tip_displacement() {
         .replace("size = [0.104, 0.08]", "size = [0.04, 0.08]")
         .replace("elements = [13, 10]", "elements = [4, 16]")
         .replace("thickness = 0.016", "thickness = 0.012")
+        // The default radius, 1.5 × the 5 mm element, reaches this shell.
+        .replace("radius = 0.016\n", "")
         .replace(
             "position = [0.296, 0.1, 0.08]",
             "position = [0.298, 0.02, 0.08]",
