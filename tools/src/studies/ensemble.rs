@@ -14,7 +14,7 @@ pub const ENSEMBLE_MEMBERS_MAX: usize = ENSEMBLE_EPS.len() + 1;
 
 /// The `--set` of member `k` (0: the scene as given): gravity `g` scaled
 /// by 1 + ENSEMBLE_EPS[k − 1], written with every digit.
-fn ensemble_set(g: [f64; 3], k: usize) -> Option<String> {
+pub(super) fn ensemble_set(g: [f64; 3], k: usize) -> Option<String> {
     let e = *ENSEMBLE_EPS.get(k.checked_sub(1)?)?;
     let s = 1.0 + e;
     Some(format!(
@@ -41,7 +41,7 @@ struct FluidKeys {
 
 /// The scene's gravity, m/s²: `fluid.gravity`, or the section's default
 /// (−9.81 along y in 2D, along z in 3D; `deploy/scenes/README.md`).
-fn scene_gravity(doc: &scene::SceneDoc) -> Result<[f64; 3], scene::SceneError> {
+pub(super) fn scene_gravity(doc: &scene::SceneDoc) -> Result<[f64; 3], scene::SceneError> {
     let f = doc.parse::<FluidKeys>()?.fluid;
     Ok(f.gravity.unwrap_or(if f.dimension == 2 {
         [0.0, -9.81, 0.0]
@@ -244,7 +244,7 @@ impl Metrics {
 /// Median, quartiles and coefficient of variation (sample standard
 /// deviation over the mean) of the finite values; quartiles by linear
 /// interpolation between order statistics (numpy's default).
-fn robust_spread(v: &[f64]) -> Option<(f64, f64, f64, f64, usize)> {
+pub(super) fn robust_spread(v: &[f64]) -> Option<(f64, f64, f64, f64, usize)> {
     let mut f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     if f.is_empty() {
         return None;

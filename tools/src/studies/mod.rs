@@ -1,7 +1,7 @@
-//! `coupler bench stability`, `coupler bench skip` and `coupler bench
-//! ensemble`: every case a real `coupler run --in-process` of the calling
-//! executable ([`Runner`]), its row read back from the run's
-//! `summary.json` and `probes.csv` ([`Outcome`]).
+//! `coupler bench stability`, `skip`, `ensemble` and `hydroelastic`: every
+//! case a real `coupler run --in-process` of the calling executable
+//! ([`Runner`]), its row read back from the run's `summary.json` and
+//! `probes.csv` ([`Outcome`]).
 //!
 //! - [`stability`]: the stress tests. Each case is a real `coupler run
 //!   --in-process` of this executable on a shipped scene (embedded here and
@@ -18,6 +18,8 @@
 //!   moves.
 //! - [`ensemble`]: a user's scene run again with gravity changed by 1e-5 to
 //!   2e-4 of itself: how far one run's impact figures move.
+//! - [`hydroelastic`]: the load reduction of a flexible tank face against
+//!   its rigid twin over the wall's thickness, paired member by member.
 //!
 //! Energy bound (stated): a fluid run is bounded when its largest kinetic +
 //! potential energy over the run (potential energy from the tank bottom) is
@@ -29,10 +31,12 @@
 //! positive at the loaded point; 2 % for the mesh).
 
 mod ensemble;
+mod hydroelastic;
 mod skip;
 mod stability;
 
 pub use ensemble::{ensemble, ENSEMBLE_MEMBERS_MAX};
+pub use hydroelastic::{hydroelastic, FirstFrequency, HYDROELASTIC_THICKNESS};
 pub use skip::skip;
 pub use stability::stability;
 

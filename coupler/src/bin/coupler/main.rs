@@ -95,11 +95,13 @@ enum Cmd {
 struct BenchArgs {
     /// Study: `coupling`, `stability` (stress tests and the limits
     /// found), `skip` (each saving switched off, on the default scene)
-    /// or `ensemble` (how much one run's impact figures move when
-    /// gravity changes by 1e-5 to 2e-4 of itself; needs `--scene`).
+    /// `ensemble` (how much one run's impact figures move when
+    /// gravity changes by 1e-5 to 2e-4 of itself; needs `--scene`) or
+    /// `hydroelastic` (the load reduction of a flexible tank face against
+    /// its rigid twin over the wall's thickness; needs `--scene`).
     study: String,
     /// `coupling`: the scene (default: the embedded small elastic dam
-    /// break); `ensemble`: the scene (required).
+    /// break); `ensemble`, `hydroelastic`: the scene (required).
     #[arg(long)]
     scene: Option<PathBuf>,
     /// Output directory.
@@ -112,9 +114,14 @@ struct BenchArgs {
     #[arg(long, default_value_t = 1)]
     repeat: usize,
     /// `ensemble`: runs of the scene (the first as given, the others
-    /// with gravity changed by 1e-5 to 2e-4 of itself), 2 to 10.
+    /// with gravity changed by 1e-5 to 2e-4 of itself), 2 to 10;
+    /// `hydroelastic`: paired members (rigid and each thickness), 1 to 10.
     #[arg(long, default_value_t = 5)]
     members: usize,
+    /// `hydroelastic`: the wall thicknesses, m, comma-separated
+    /// (default 0.01,0.005,0.003,0.002,0.001).
+    #[arg(long, value_delimiter = ',')]
+    thickness: Vec<f64>,
 }
 
 #[derive(Args)]
@@ -251,6 +258,7 @@ fn bench_cmd(a: BenchArgs) -> Result<String> {
         sets,
         repeat,
         members,
+        thickness,
     } = a;
     let md = match study.as_str() {
         "stability" | "skip" if scene.is_some() => anyhow::bail!(
@@ -259,8 +267,11 @@ fn bench_cmd(a: BenchArgs) -> Result<String> {
         s if s != "skip" && repeat != 1 => {
             anyhow::bail!("`--repeat` applies to the `skip` study only")
         }
-        s if s != "ensemble" && members != 5 => {
-            anyhow::bail!("`--members` applies to the `ensemble` study only")
+        s if !matches!(s, "ensemble" | "hydroelastic") && members != 5 => {
+            anyhow::bail!("`--members` applies to the `ensemble` and `hydroelastic` studies only")
+        }
+        s if s != "hydroelastic" && !thickness.is_empty() => {
+            anyhow::bail!("`--thickness` applies to the `hydroelastic` study only")
         }
         "ensemble" if !(2..=studies::ENSEMBLE_MEMBERS_MAX).contains(&members) => anyhow::bail!(
             "`--members` must be 2 to {}, not {members}",
@@ -270,14 +281,43 @@ fn bench_cmd(a: BenchArgs) -> Result<String> {
             None => anyhow::bail!("the `ensemble` study needs `--scene SCENE.toml`"),
             Some(scene) => studies::ensemble(&scene, &out, &sets, members)?,
         },
+        "hydroelastic" => {
+            let Some(scene) = scene else {
+                anyhow::bail!("the `hydroelastic` study needs `--scene SCENE.toml`")
+            };
+            let th = if thickness.is_empty() {
+                studies::HYDROELASTIC_THICKNESS.to_vec()
+            } else {
+                thickness
+            };
+            studies::hydroelastic(&scene, &out, &sets, &th, members, &first_frequency)?
+        }
         "coupling" => bench::coupling(scene.as_deref(), &out, &sets)?,
         "stability" => studies::stability(&out, &sets)?,
         "skip" => studies::skip(&out, &sets, repeat)?,
         other => anyhow::bail!(
-            "unknown study `{other}` (known: coupling, stability, skip, ensemble)"
+            "unknown study `{other}` (known: coupling, stability, skip, ensemble, hydroelastic)"
         ),
     };
     Ok(md)
+}
+
+/// The lowest natural frequency of a scene's (first) structure, Hz.
+#[cfg(feature = "in-process")]
+fn first_frequency(doc: &SceneDoc) -> std::result::Result<f64, String> {
+    let (all, _) = structure_node::Structures::from_doc(doc).map_err(|e| e.to_string())?;
+    let solver = all.solvers().first().ok_or("the scene has no structure")?;
+    let modes = structure_node::modal::lowest_modes(&solver.model, 1).map_err(|e| e.to_string())?;
+    modes
+        .hz()
+        .first()
+        .copied()
+        .ok_or_else(|| "no mode".to_string())
+}
+
+#[cfg(not(feature = "in-process"))]
+fn first_frequency(_: &SceneDoc) -> std::result::Result<f64, String> {
+    Err("this coupler is built without the structure solver (feature `in-process`)".into())
 }
 
 /// The scene of a run, checked, and its `[coupling]` section.
