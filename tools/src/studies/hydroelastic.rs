@@ -332,11 +332,11 @@ impl Study {
         )
     }
 
-    /// The median sensor-peak reduction at each frequency, ascending.
-    fn reduction_curve(&self) -> Vec<(f64, f64)> {
+    /// The median reduction of load `i` at each frequency, ascending.
+    fn reduction_curve(&self, i: usize) -> Vec<(f64, f64)> {
         let mut v: Vec<(f64, f64)> = (0..self.thickness.len())
             .filter_map(|j| {
-                let m = robust_spread(&self.reductions(j, 0))?.0;
+                let m = robust_spread(&self.reductions(j, i))?.0;
                 Some((self.hz[j], m))
             })
             .collect();
@@ -344,10 +344,19 @@ impl Study {
         v
     }
 
-    /// Where the median sensor-peak reduction first reaches the paper's
+    /// For each load, where its median reduction first reaches the paper's
     /// 21 %, from the stiff end down, linearly interpolated in frequency.
     fn crossing_sentence(&self) -> String {
-        let c = self.reduction_curve();
+        let each: Vec<String> = (0..LOAD_NAMES.len()).map(|i| self.crossing(i)).collect();
+        format!(
+            "Where the median reduction reaches the paper's {:.1} %: {}.",
+            100.0 * PAPER_REDUCTION,
+            each.join("; ")
+        )
+    }
+
+    fn crossing(&self, i: usize) -> String {
+        let c = self.reduction_curve(i);
         let target = PAPER_REDUCTION;
         let stiff_first: Vec<_> = c.iter().rev().collect();
         for w in stiff_first.windows(2) {
@@ -355,21 +364,17 @@ impl Study {
             if r1 < target && r0 >= target {
                 let f = f1 + (target - r1) / (r0 - r1) * (f0 - f1);
                 return format!(
-                    "The median sensor-peak reduction reaches the paper's {:.1} % at a first frequency of about {f:.1} Hz (linear between {f1:.1} and {f0:.1} Hz).",
-                    100.0 * target
+                    "{} at a first frequency of about {f:.1} Hz (linear between {f1:.1} and {f0:.1} Hz)",
+                    LOAD_NAMES[i]
                 );
             }
         }
         match stiff_first.first() {
-            Some((_, r)) if *r >= target => format!(
-                "The median sensor-peak reduction is at least the paper's {:.1} % already at the stiffest wall.",
-                100.0 * target
-            ),
-            Some(_) => format!(
-                "The median sensor-peak reduction stays below the paper's {:.1} % at every thickness run.",
-                100.0 * target
-            ),
-            None => "No pair completed.".into(),
+            Some((_, r)) if *r >= target => {
+                format!("{} already at the stiffest wall", LOAD_NAMES[i])
+            }
+            Some(_) => format!("{} at no thickness run", LOAD_NAMES[i]),
+            None => format!("{}: no pair completed", LOAD_NAMES[i]),
         }
     }
 
@@ -517,9 +522,16 @@ position = [3.0, 0.3, 0.0]
         let s = study(&[100.0], &[&[90.0], &[70.0]], &[85.0, 42.5]);
         let want = 85.0 - (PAPER_REDUCTION - 0.1) / 0.2 * 42.5;
         let text = s.crossing_sentence();
-        assert!(text.contains(&format!("{want:.1} Hz")), "{text} vs {want}");
+        assert!(
+            text.contains(&format!(
+                "sensor first peak at a first frequency of about {want:.1} Hz"
+            )),
+            "{text} vs {want}"
+        );
         let s = study(&[100.0], &[&[95.0], &[90.0]], &[85.0, 42.5]);
-        assert!(s.crossing_sentence().contains("stays below"));
+        assert!(s
+            .crossing_sentence()
+            .contains("peak wall force at no thickness run"));
     }
 
     #[test]
