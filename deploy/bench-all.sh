@@ -5,8 +5,10 @@
 # plate convergence (5x5 .. 80x80), fluid 2D dam break (3 resolutions x 3
 # time-step policies, against Martin & Moyce), fluid 3D rigid dam break at
 # 0.05 / 0.04 / 0.03 m (Richardson; about 40 min on 2 cores, left out with
-# --quick), coupling schemes, stability stress tests, savings (skip).
-# About 1 h in all on this project's 2-core machine (20 min with --quick).
+# --quick), coupling schemes, stability stress tests, savings (skip), the
+# hydroelastic study on the paper's 3D case (3 paired members, 5 thicknesses,
+# Courant 0.1 to 0.75 s; about 15 min, left out with --quick).
+# About 1 h 15 min in all on this project's 2-core machine (20 min with --quick).
 set -euo pipefail
 out=${1:-bench}
 quick=${2:-}
@@ -30,4 +32,10 @@ log "stability stress tests"
 "$bin/coupler" bench stability --out "$out/stability"
 log "what skipping saves"
 "$bin/coupler" bench skip --repeat 3 --out "$out/skip"
+if [ "$quick" != "--quick" ]; then
+  log "hydroelastic: load reduction against the wall's thickness"
+  "$bin/coupler" bench hydroelastic --scene deploy/scenes/dam-break-3d-elastic.toml \
+    --out "$out/hydroelastic" --members 3 --set fluid.courant=0.1 --set fluid.dt=1e-3 \
+    --set run.end_time=0.75 --set run.vtk=false --set run.output_interval=0.01
+fi
 log "done; tables in $out/*/*.md"

@@ -16,7 +16,7 @@
 
 use super::ensemble::{ensemble_set, robust_spread, scene_gravity, ENSEMBLE_MEMBERS_MAX};
 use super::{fmt_f, io_err, Outcome, Runner, Table};
-use crate::chart::{xy_plot, Marks, PlotError, Series};
+use crate::chart::{log_log_plot, xy_plot, Marks, PlotError, Series};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -146,12 +146,12 @@ pub fn hydroelastic(
     let mut study = Study::new(thickness, hz);
     let mut md = String::new();
     for k in 0..members {
-        let base: Vec<String> = extra.iter().cloned().chain(ensemble_set(g, k)).collect();
-        let o = runner.run(
-            &format!("member {k} rigid"),
-            "hydroelastic-rigid.toml",
-            &base,
-        )?;
+        // The twin already holds the overrides (a structure key set again
+        // would bring a `[structure]` back).
+        let gravity: Vec<String> = ensemble_set(g, k).into_iter().collect();
+        let rigid_label = format!("member {k} rigid");
+        let o = runner.run(&rigid_label, "hydroelastic-rigid.toml", &gravity)?;
+        let base: Vec<String> = extra.iter().cloned().chain(gravity).collect();
         study.rigid(k, runner.k, &o);
         for (j, h) in thickness.iter().enumerate() {
             let mut s = base.clone();
@@ -281,7 +281,7 @@ impl Study {
         for (name, body) in files {
             std::fs::write(out.join(name), body).map_err(io_err(&out.join(name)))?;
         }
-        self.plot(&out.join("bench-hydroelastic.png"))?;
+        plot(out, &self.medians())?;
         Ok(md)
     }
 
@@ -401,35 +401,99 @@ impl Study {
         serde_json::json!({ "thickness": rows })
     }
 
-    fn plot(&self, path: &Path) -> Result<(), PlotError> {
-        let mut series: Vec<Series> = LOAD_NAMES
-            .iter()
-            .enumerate()
-            .map(|(i, name)| {
-                let pts = (0..self.thickness.len())
-                    .filter_map(|j| {
-                        Some((self.hz[j], 100.0 * robust_spread(&self.reductions(j, i))?.0))
-                    })
-                    .collect();
-                (format!("{name} reduction, median (%)"), pts)
+    /// Each thickness's medians, for the plots.
+    fn medians(&self) -> Vec<Medians> {
+        let med = |v: Vec<f64>| robust_spread(&v).map_or(f64::NAN, |s| s.0);
+        (0..self.thickness.len())
+            .map(|j| Medians {
+                h: self.thickness[j],
+                hz: self.hz[j],
+                reduction: [0, 1, 2].map(|i| med(self.reductions(j, i))),
+                w: med(self.deflections(j)),
             })
-            .collect();
-        let w_over_h = (0..self.thickness.len())
-            .filter_map(|j| {
-                let w = robust_spread(&self.deflections(j))?.0;
-                Some((self.hz[j], 100.0 * w / self.thickness[j]))
-            })
-            .collect();
-        series.push(("largest deflection w/h, median (%)".into(), w_over_h));
-        xy_plot(
-            path,
-            "Load reduction by the flexible wall against its first natural frequency (paired with the rigid wall)",
-            "first natural frequency (Hz)",
-            "reduction 1 − elastic/rigid (%); w/h (%)",
-            &series,
-            Marks::Markers,
-        )
+            .collect()
     }
+}
+
+/// One thickness's medians: what the plots draw.
+struct Medians {
+    h: f64,
+    hz: f64,
+    reduction: [f64; 3],
+    w: f64,
+}
+
+/// `bench-hydroelastic.png` (the reductions against the first frequency)
+/// and `bench-hydroelastic-deflection.png` (w/h against h, log–log, with
+/// the small-deflection limit).
+fn plot(out: &Path, rows: &[Medians]) -> Result<(), PlotError> {
+    let series: Vec<Series> = LOAD_NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let pts = rows
+                .iter()
+                .map(|r| (r.hz, 100.0 * r.reduction[i]))
+                .collect();
+            (format!("{name}, median of the pairs"), pts)
+        })
+        .chain([(
+            format!("the paper's {:.0} %", 100.0 * PAPER_REDUCTION),
+            rows.iter()
+                .map(|r| (r.hz, 100.0 * PAPER_REDUCTION))
+                .collect(),
+        )])
+        .collect();
+    xy_plot(
+        &out.join("bench-hydroelastic.png"),
+        "Load reduction by the flexible wall, paired with its rigid twin",
+        "first natural frequency of the wall (Hz)",
+        "reduction 1 − elastic/rigid (%)",
+        &series,
+        Marks::Markers,
+    )?;
+    let pt = |x: f64, y: f64| (x, y, String::new());
+    let deflection = vec![
+        (
+            "largest deflection w / h, median".to_string(),
+            rows.iter().map(|r| pt(1e3 * r.h, r.w / r.h)).collect(),
+        ),
+        (
+            format!("small-deflection limit w/h = {LINEAR_PLATE_LIMIT_W_OVER_H}"),
+            rows.iter()
+                .map(|r| pt(1e3 * r.h, LINEAR_PLATE_LIMIT_W_OVER_H))
+                .collect(),
+        ),
+    ];
+    log_log_plot(
+        &out.join("bench-hydroelastic-deflection.png"),
+        "Largest deflection against the wall's thickness",
+        "thickness h (mm)",
+        "w / h",
+        &deflection,
+    )
+}
+
+/// Redraw the plots of a finished study from its `bench-hydroelastic.json`.
+pub fn replot(out: &Path) -> Result<(), PlotError> {
+    let file = out.join("bench-hydroelastic.json");
+    let text = std::fs::read_to_string(&file).map_err(|e| read_err(&file, e))?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| read_err(&file, e))?;
+    let rows = v["thickness"]
+        .as_array()
+        .ok_or_else(|| read_err(&file, "no `thickness` array"))?;
+    let num = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+    let med = |r: &serde_json::Value, k: &str| r[k]["median"].as_f64().unwrap_or(f64::NAN);
+    let rows: Vec<Medians> = rows
+        .iter()
+        .map(|r| Medians {
+            h: num(r, "thickness_m"),
+            hz: num(r, "first_frequency_hz"),
+            reduction: LOAD_NAMES.map(|n| med(r, &format!("{}_reduction", n.replace(' ', "_")))),
+            w: med(r, "max_deflection_m"),
+        })
+        .collect();
+    plot(out, &rows)
 }
 
 #[cfg(test)]

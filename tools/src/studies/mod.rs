@@ -36,7 +36,9 @@ mod skip;
 mod stability;
 
 pub use ensemble::{ensemble, ENSEMBLE_MEMBERS_MAX};
-pub use hydroelastic::{hydroelastic, FirstFrequency, HYDROELASTIC_THICKNESS};
+pub use hydroelastic::{
+    hydroelastic, replot as hydroelastic_replot, FirstFrequency, HYDROELASTIC_THICKNESS,
+};
 pub use skip::skip;
 pub use stability::stability;
 

@@ -122,6 +122,10 @@ struct BenchArgs {
     /// (default 0.01,0.005,0.003,0.002,0.001).
     #[arg(long, value_delimiter = ',')]
     thickness: Vec<f64>,
+    /// `hydroelastic`: redraw the plots of the finished study in `--out`
+    /// from its `bench-hydroelastic.json`, running nothing.
+    #[arg(long)]
+    replot: bool,
 }
 
 #[derive(Args)]
@@ -259,6 +263,7 @@ fn bench_cmd(a: BenchArgs) -> Result<String> {
         repeat,
         members,
         thickness,
+        replot,
     } = a;
     let md = match study.as_str() {
         "stability" | "skip" if scene.is_some() => anyhow::bail!(
@@ -281,6 +286,13 @@ fn bench_cmd(a: BenchArgs) -> Result<String> {
             None => anyhow::bail!("the `ensemble` study needs `--scene SCENE.toml`"),
             Some(scene) => studies::ensemble(&scene, &out, &sets, members)?,
         },
+        s if s != "hydroelastic" && replot => {
+            anyhow::bail!("`--replot` applies to the `hydroelastic` study only")
+        }
+        "hydroelastic" if replot => {
+            studies::hydroelastic_replot(&out)?;
+            format!("redrew the plots in {}\n", out.display())
+        }
         "hydroelastic" => {
             let Some(scene) = scene else {
                 anyhow::bail!("the `hydroelastic` study needs `--scene SCENE.toml`")
