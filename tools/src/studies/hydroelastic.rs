@@ -318,7 +318,7 @@ impl Study {
         let theory = match w / h {
             r if !r.is_finite() => "–",
             r if r <= LINEAR_PLATE_LIMIT_W_OVER_H => "holds",
-            _ => "does not hold (use `structure.kinematics = \"nonlinear\"`)",
+            _ => "does not hold",
         };
         format!(
             "| {} | {} | {pairs} | {} | {} | {} | {} | {} | {theory} |\n",
