@@ -1,7 +1,7 @@
 //! `coupler bench ensemble`: a user's scene run again with gravity changed
 //! by 1e-5 to 2e-4 of itself: how far one run's impact figures move.
 
-use super::{fmt_e, fmt_f, io_err, Outcome, Runner, Table};
+use super::{fmt_e, fmt_f, io_err, read_err, Outcome, Runner, Table};
 use crate::chart::PlotError;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -88,14 +88,8 @@ pub fn ensemble(
             ),
         });
     }
-    let doc = scene::SceneDoc::load(scene, extra).map_err(|e| PlotError::Read {
-        file: scene.display().to_string(),
-        message: e.to_string(),
-    })?;
-    let g = scene_gravity(&doc).map_err(|e| PlotError::Read {
-        file: scene.display().to_string(),
-        message: e.to_string(),
-    })?;
+    let doc = scene::SceneDoc::load(scene, extra).map_err(|e| read_err(scene, e))?;
+    let g = scene_gravity(&doc).map_err(|e| read_err(scene, e))?;
     // Read before anything is written: `scene` may lie in `OUT/scenes/`
     // (a re-run into the same `--out`), where the runner writes.
     let text = std::fs::read_to_string(scene).map_err(io_err(scene))?;
@@ -160,14 +154,7 @@ fn member_cells(k: usize, o: &Outcome, metrics: &mut Metrics) -> Vec<String> {
         .and_then(|f| f.first_peak_filtered())
         .unwrap_or((nan, nan));
     let ip = fig.and_then(|f| f.first_impulse()).unwrap_or(nan);
-    let sensor = fig.and_then(|f| f.first_sensor()).and_then(|s| s.impact);
-    let force = fig.and_then(|f| f.first_force()).and_then(|s| s.impact);
-    let robust = [
-        sensor.map_or(nan, |i| i.t_impact),
-        sensor.map_or(nan, |i| i.peak),
-        sensor.and_then(|i| i.impulse).unwrap_or(nan),
-        force.map_or(nan, |i| i.peak),
-    ];
+    let robust = o.robust();
     if o.ok {
         metrics.push(&[ti, p, pf, ip, o.max_deflection], &robust);
     }

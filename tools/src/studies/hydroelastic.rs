@@ -15,7 +15,7 @@
 //! uniform pressure (`cargo run -p structure-node --example linear_limit`).
 
 use super::ensemble::{ensemble_set, robust_spread, scene_gravity, ENSEMBLE_MEMBERS_MAX};
-use super::{fmt_f, io_err, Outcome, Runner, Table};
+use super::{fmt_f, io_err, read_err, Outcome, Runner, Table};
 use crate::chart::{log_log_plot, xy_plot, Marks, PlotError, Series};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -42,26 +42,11 @@ type Loads = [f64; 4];
 const LOAD_NAMES: [&str; 3] = ["sensor first peak", "sensor impulse", "peak wall force"];
 
 fn loads(o: &Outcome) -> Loads {
-    let nan = f64::NAN;
     if !o.ok {
-        return [nan; 4];
+        return [f64::NAN; 4];
     }
-    let fig = o.figures.as_ref();
-    let sensor = fig.and_then(|f| f.first_sensor()).and_then(|s| s.impact);
-    let force = fig.and_then(|f| f.first_force()).and_then(|s| s.impact);
-    [
-        sensor.map_or(nan, |i| i.peak),
-        sensor.and_then(|i| i.impulse).unwrap_or(nan),
-        force.map_or(nan, |i| i.peak),
-        o.max_deflection,
-    ]
-}
-
-fn read_err(file: &Path, message: impl ToString) -> PlotError {
-    PlotError::Read {
-        file: file.display().to_string(),
-        message: message.to_string(),
-    }
+    let [_, peak, impulse, force] = o.robust();
+    [peak, impulse, force, o.max_deflection]
 }
 
 /// The rigid twin of a scene with one flexible tank face: no

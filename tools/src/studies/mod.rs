@@ -103,6 +103,21 @@ struct Outcome {
 }
 
 impl Outcome {
+    /// The sensor figures of the run's first sensor and force probe:
+    /// impact time (s), first peak of the centred mean (Pa), impulse
+    /// (Pa·s), peak force (N); NaN where there is none.
+    fn robust(&self) -> [f64; 4] {
+        let nan = f64::NAN;
+        let fig = self.figures.as_ref();
+        let sensor = fig.and_then(|f| f.first_sensor()).and_then(|s| s.impact);
+        let force = fig.and_then(|f| f.first_force()).and_then(|s| s.impact);
+        [
+            sensor.map_or(nan, |i| i.t_impact),
+            sensor.map_or(nan, |i| i.peak),
+            sensor.and_then(|i| i.impulse).unwrap_or(nan),
+            force.map_or(nan, |i| i.peak),
+        ]
+    }
     fn energy_ratio(&self) -> f64 {
         self.fluid_e_max / self.fluid_e_first
     }
@@ -124,6 +139,13 @@ fn short(s: &str) -> String {
         format!("{}…", one.chars().take(160).collect::<String>())
     } else {
         one
+    }
+}
+
+fn read_err(file: &Path, message: impl ToString) -> PlotError {
+    PlotError::Read {
+        file: file.display().to_string(),
+        message: message.to_string(),
     }
 }
 
