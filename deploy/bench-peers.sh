@@ -79,13 +79,15 @@ ours() { # CONFIG RUNDIR [--set ...]
     || die "fluid-node ($cfg) failed; its output: $dir.log"
 }
 if [ "$peer" = splash ]; then
-  sdir=$out/splash
-  mkdir -p "$sdir"
+  # SPlisHSPlasH resolves a relative scene path against its own install
+  # directory: every path handed to it is absolute
+  mkdir -p "$out/splash"
+  sdir=$(cd "$out/splash" && pwd)
   # the scene and the volume-map cache (SPlisHSPlasH writes Cache/ beside the
   # scene) are shared by the repeats; a warm-up run builds the map untimed
   python3 deploy/peers/splash_scene.py "$scene" "$sdir/scene.json" --models "$models" \
-    --max-dt 1e-3 --fps "$fps" || die "writing the SPlisHSPlasH scene failed"
-  log "SPlisHSPlasH warm-up (volume map into $sdir/Cache)"
+    --fps "$fps" || die "writing the SPlisHSPlasH scene failed"
+  log "SPlisHSPlasH warm-up (density map into $sdir/Cache)"
   LD_PRELOAD=$preload "$venv/bin/splash" --no-gui --no-initial-pause --stopAt 0.001 \
     --output-dir "$sdir/warmup" "$sdir/scene.json" > "$sdir/warmup.log" 2>&1 \
     || die "SPlisHSPlasH failed on its scene; its output: $sdir/warmup.log"
@@ -96,7 +98,7 @@ peer_run() { # RUNDIR
   t0=$(now)
   if [ "$peer" = splash ]; then
     LD_PRELOAD=$preload "$venv/bin/splash" --no-gui --no-initial-pause --stopAt "$end" \
-      --output-dir "$dir" "$sdir/scene.json" > "$dir.log" 2>&1 \
+      --output-dir "$(cd "$dir" && pwd)" "$sdir/scene.json" > "$dir.log" 2>&1 \
       || die "SPlisHSPlasH failed; its output: $dir.log"
   else
     # PySPH's own dam_break_3d (its geometry and resolution, not ours)

@@ -17,11 +17,20 @@ along its y.
 The tank is one static box (data/models/UnitBox.obj, a unit cube centred
 on the origin, scaled to the tank and moved to its centre) with
 isWall / mapInvert as in SPlisHSPlasH's own DamBreakModel.json, so the fluid
-lives inside it; boundaryHandlingMethod 2 (Bender et al. 2019 volume maps,
-no wall particles, the examples' choice). The water is one FluidBlock per
-[[fluid.water]] box, particleRadius = spacing / 2 (SPlisHSPlasH samples a
-block at a spacing of one diameter), DFSPH (simulationMethod 4) with the
-DamBreak examples' solver tolerances.
+lives inside it; no wall particles. The boundary is a density map
+(boundaryHandlingMethod 1, Koschier & Bender 2017): on this case the volume
+maps of the examples (method 2, Bender et al. 2019) threw the water to the
+tank's lid within 0.01 s whenever a particle started within one diameter of
+a wall, at map cells of 0.5 to 2.6 kernel supports and at steps down to
+2e-4 s, while density maps ran the same start to 2.0 s. The water is one
+FluidBlock per [[fluid.water]] box with the box's own corners, sampled by
+SPlisHSPlasH (denseMode 0) at one diameter, particleRadius = spacing / 2:
+its particles sit one diameter clear of every face of the box (39 x 19 x
+18 = 13,338 for our 40 x 20 x 19 = 15,200 on the paper's column), which is
+the start SPlisHSPlasH's samplers give. DFSPH (simulationMethod 4) with the
+DamBreak examples' solver tolerances and CFL step (cflFactor 1, at most
+--max-dt, default 5e-3 s as in DamBreakModel.json): the peer runs at the
+step its own method takes.
 """
 import argparse
 import json
@@ -47,8 +56,8 @@ def main():
     ap.add_argument("out")
     ap.add_argument("--models", required=True,
                     help="SPlisHSPlasH's data/models directory (holds UnitBox.obj)")
-    ap.add_argument("--max-dt", type=float, default=None,
-                    help="cflMaxTimeStepSize (default: the scene's fluid.dt)")
+    ap.add_argument("--max-dt", type=float, default=5e-3,
+                    help="cflMaxTimeStepSize (default 5e-3 s, DamBreakModel.json's)")
     ap.add_argument("--fps", type=float, default=100.0,
                     help="particle export frames per simulated second (0: none)")
     a = ap.parse_args()
@@ -69,28 +78,23 @@ def main():
     tmin = [float(v) for v in fl["tank"].get("min", [0.0, 0.0, 0.0])]
     tmax = [tmin[i] + size[i] for i in range(3)]
     radius = spacing / 2.0
-    max_dt = a.max_dt if a.max_dt is not None else float(fl.get("dt", 1e-3))
+    max_dt = a.max_dt
 
     lo, hi = box_to_splash(tmin, tmax)
     centre = [(lo[i] + hi[i]) / 2 for i in range(3)]
     extent = [hi[i] - lo[i] for i in range(3)]
-    # Volume-map resolution: SPlisHSPlasH puts the map's grid over the box
-    # plus a margin of 32 r on each side; cells of one kernel support (4 r)
-    # there, as DamBreakModel.json has about (0.11 m for 4 r = 0.1 m). A map
-    # counted over the box alone (cells of 1.3 to 2.6 supports across the
-    # 0.6 m width) let the fluid explode in the first 0.01 s.
+    # Map resolution: SPlisHSPlasH puts the map's grid over the box plus a
+    # margin of 32 r on each side; cells of one kernel support (4 r) there,
+    # as DamBreakModel.json has about (0.11 m for 4 r = 0.1 m).
     res = [max(4, math.ceil((e + 64 * radius) / (4 * radius))) for e in extent]
 
     # SPlisHSPlasH fills a block (denseMode 0) at start + diam * (1 + i),
-    # i < round((end - start) / diam) - 1; padding the box by one radius on
-    # every side puts its particles where ours are, at the cell centres
-    # lo + r + i * spacing: the same count (40 x 20 x 19 = 15,200 here).
+    # i < round((end - start) / diam) - 1: with the water box's own corners
+    # its particles start one diameter clear of each face of the box.
     blocks = []
     for w in waters:
         blo, bhi = box_to_splash([float(v) for v in w["min"]], [float(v) for v in w["max"]])
-        blocks.append({"denseMode": 0,
-                       "start": [v - radius for v in blo],
-                       "end": [v + radius for v in bhi]})
+        blocks.append({"denseMode": 0, "start": blo, "end": bhi})
 
     cfg = {
         "particleRadius": radius,
@@ -100,7 +104,7 @@ def main():
         "cflMethod": 1,
         "cflFactor": 1,
         "cflMaxTimeStepSize": max_dt,
-        "boundaryHandlingMethod": 2,
+        "boundaryHandlingMethod": 1,  # density maps, see the docstring
         "enableVTKExport": a.fps > 0,
         "enablePartioExport": False,
         "enableRigidBodyVTKExport": False,

@@ -20,7 +20,7 @@ out, end, at = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 LABEL = {
     "ours-particles": "fluid-node, wall particles (default)",
     "ours-polygons": 'fluid-node, fluid.walls = "polygons"',
-    "splash": "SPlisHSPlasH 2.19 (DFSPH, volume maps)",
+    "splash": "SPlisHSPlasH 2.19 (DFSPH, density maps)",
     "pysph": "PySPH dam_break_3d (its own scene)",
 }
 
