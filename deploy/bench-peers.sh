@@ -2,13 +2,17 @@
 # Our fluid solver against a peer on our 3D rigid dam break, runs back to back.
 #   deploy/bench-peers.sh [--end T] [--repeats N] [--out DIR] [--venv DIR]
 #                         [--peer splash|pysph] [--scene TOML] [--no-polygons]
+#                         [--steps C:DT,C:DT,...]
 # Installs the peer from PyPI into a virtual environment (--venv, default
 # .venv-peers), writes the peer's scene from our scene's TOML
 # (deploy/peers/splash_scene.py), then runs, alternating, N times each
-# (default 3): fluid-node with wall particles, fluid-node with polygon walls
-# (fluid.walls = "polygons"), the peer. Prints and writes OUT/peers.md and
+# (default 3): fluid-node with wall particles and with polygon walls
+# (fluid.walls = "polygons"), each at every step policy of --steps (Courant
+# number C, largest step DT s; default 0.1:1e-3,0.5:5e-3: the step of the
+# paper-case runs, and the peer's own largest step with the largest Courant
+# number measured stable), then the peer. Prints and writes OUT/peers.md and
 # OUT/peers.csv: medians of wall seconds per simulated second, steps,
-# particles, µs per particle per step, the wall ratio to ours, and the time
+# particles, µs per particle per step, the wall ratio to the peer, and the time
 # the surge front first reaches 2.9 m (ours: probes.csv `front`; SPlisHSPlasH:
 # its VTK particle files, deploy/peers/splash_front.py).
 # Uses target/release/fluid-node as built (cargo build --release -p fluid-node).
@@ -16,7 +20,7 @@ set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 end=2.0 repeats=3 out=out/peers venv=.venv-peers peer=splash polygons=1
 scene=deploy/scenes/dam-break-3d-rigid.toml
-at=2.9 fps=100
+at=2.9 fps=100 steps=0.1:1e-3,0.5:5e-3
 die() { echo "bench-peers: $*" >&2; exit 1; }
 while [ $# -gt 0 ]; do
   case $1 in
@@ -27,7 +31,8 @@ while [ $# -gt 0 ]; do
     --peer) peer=${2:?}; shift 2 ;;
     --scene) scene=${2:?}; shift 2 ;;
     --no-polygons) polygons=0; shift ;;
-    -h|--help) sed -n '2,15p' "$0"; exit 0 ;;
+    --steps) steps=${2:?}; shift 2 ;;
+    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
 done
@@ -71,13 +76,17 @@ fi
 mkdir -p "$out"
 spacing=$(python3 -c "import tomllib,sys; print(tomllib.load(open(sys.argv[1],'rb'))['fluid']['spacing'])" "$scene")
 now() { date +%s.%N; }
-ours() { # CONFIG RUNDIR [--set ...]
-  local cfg=$1 dir=$2; shift 2
+ours() { # CONFIG RUNDIR COURANT DT [--set ...]
+  local cfg=$1 dir=$2 c=$3 dt=$4; shift 4
   rm -rf "$dir"
-  "$fluid" run "$scene" --out "$dir" --set fluid.courant=0.1 --set fluid.dt=1e-3 \
+  "$fluid" run "$scene" --out "$dir" --set fluid.courant="$c" --set fluid.dt="$dt" \
     --set run.end_time="$end" --set run.vtk=false "$@" > "$dir.log" 2>&1 \
     || die "fluid-node ($cfg) failed; its output: $dir.log"
 }
+IFS=, read -r -a policies <<< "$steps"
+for pol in "${policies[@]}"; do
+  case $pol in *:*) ;; *) die "--steps: \`$pol' is not C:DT (e.g. 0.5:5e-3)" ;; esac
+done
 if [ "$peer" = splash ]; then
   # SPlisHSPlasH resolves a relative scene path against its own install
   # directory: every path handed to it is absolute
@@ -114,12 +123,17 @@ peer_run() { # RUNDIR
 }
 
 for k in $(seq 1 "$repeats"); do
-  log "round $k/$repeats: fluid-node, wall particles"
-  mkdir -p "$out/ours-particles"; ours particles "$out/ours-particles/run$k"
-  if [ "$polygons" = 1 ]; then
-    log "round $k/$repeats: fluid-node, polygon walls"
-    mkdir -p "$out/ours-polygons"; ours polygons "$out/ours-polygons/run$k" --set 'fluid.walls="polygons"'
-  fi
+  for pol in "${policies[@]}"; do
+    c=${pol%%:*} dt=${pol#*:}
+    cfg=ours-particles-c$c-dt$dt
+    log "round $k/$repeats: fluid-node, wall particles, Courant $c, dt <= $dt"
+    mkdir -p "$out/$cfg"; ours "$cfg" "$out/$cfg/run$k" "$c" "$dt"
+    if [ "$polygons" = 1 ]; then
+      cfg=ours-polygons-c$c-dt$dt
+      log "round $k/$repeats: fluid-node, polygon walls, Courant $c, dt <= $dt"
+      mkdir -p "$out/$cfg"; ours "$cfg" "$out/$cfg/run$k" "$c" "$dt" --set 'fluid.walls="polygons"'
+    fi
+  done
   log "round $k/$repeats: $peer"
   mkdir -p "$out/$peer"; peer_run "$out/$peer/run$k"
 done

@@ -3,7 +3,9 @@
 
     table.py OUT END AT
 
-OUT/<config>/run<k>/ holds one run each. Ours (fluid-node): summary.json
+OUT/<config>/run<k>/ holds one run each; ours are the configs
+ours-<particles|polygons>-c<C>-dt<DT> (walls, Courant number, largest step),
+and the ratio column is each row's wall time over the peer's. Ours (fluid-node): summary.json
 (wall_time_s, steps, particles_total, us_per_particle_step) and probes.csv
 (column `front`). Peers: wall.txt (the process's wall seconds, measured by
 the script), and for SPlisHSPlasH log/SPH_log.txt (particles, time-step
@@ -17,12 +19,19 @@ import statistics
 import sys
 
 out, end, at = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
-LABEL = {
-    "ours-particles": "fluid-node, wall particles (default)",
-    "ours-polygons": 'fluid-node, fluid.walls = "polygons"',
-    "splash": "SPlisHSPlasH 2.19 (DFSPH, density maps)",
+PEERS = {
+    "splash": "SPlisHSPlasH 2.19 (DFSPH, density maps, its CFL step)",
     "pysph": "PySPH dam_break_3d (its own scene)",
 }
+OURS = re.compile(r"ours-(particles|polygons)-c([0-9.]+)-dt([0-9.eE+-]+)$")
+
+
+def label(cfg):
+    if cfg in PEERS:
+        return PEERS[cfg]
+    m = OURS.match(cfg)
+    walls = "wall particles" if m.group(1) == "particles" else 'fluid.walls = "polygons"'
+    return f"fluid-node, {walls}, Courant {m.group(2)} (Δt ≤ {m.group(3)} s)"
 
 
 def ours(d):
@@ -60,7 +69,8 @@ def med(xs):
 
 
 rows = []
-for cfg in ("ours-particles", "ours-polygons", "splash", "pysph"):
+configs = sorted(c for c in os.listdir(out) if OURS.match(c)) + [c for c in PEERS]
+for cfg in configs:
     base = os.path.join(out, cfg)
     if not os.path.isdir(base):
         continue
@@ -75,15 +85,15 @@ for cfg in ("ours-particles", "ours-polygons", "splash", "pysph"):
     m["walls"] = [r["wall"] for r in rs]
     rows.append((cfg, m))
 
-ref = next((m["wall"] for c, m in rows if c == "ours-particles"), None)
+ref = next((m["wall"] for c, m in rows if c in PEERS), None)
 fmt = lambda v, f: "–" if v is None else format(v, f)
 lines = [
-    f"| run ({end:g} s simulated, medians of n) | n | wall s per simulated s | steps | particles | µs per particle per step | wall ratio to ours (particles) | front ≥ {at:g} m at (s) |",
+    f"| run ({end:g} s simulated, medians of n) | n | wall s per simulated s | steps | particles | µs per particle per step | wall ratio to the peer | front ≥ {at:g} m at (s) |",
     "|---|---|---|---|---|---|---|---|",
 ]
 for cfg, m in rows:
     lines.append("| {} | {} | {} | {} | {} | {} | {} | {} |".format(
-        LABEL[cfg], m["n"], fmt(m["wall"] / end, ".1f"), fmt(m["steps"], ".0f"),
+        label(cfg), m["n"], fmt(m["wall"] / end, ".1f"), fmt(m["steps"], ".0f"),
         fmt(m["particles"], ",.0f"), fmt(m["us"], ".2f"),
         fmt(m["wall"] / ref if ref else None, ".2f"), fmt(m["arrival"], ".3f")))
 md = "\n".join(lines) + "\n"

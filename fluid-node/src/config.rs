@@ -511,10 +511,17 @@ pub fn gravity(f: &FluidSection) -> [f64; 3] {
 pub const COURANT_REFUSE: f64 = 5.0;
 
 /// Bytes the fluid node holds per particle (state, neighbour lists, PPE
-/// matrix, step buffers): the peak resident size of `fluid-node run` on
-/// the 3D dam break grows by about 0.9 KiB per particle between 0.03 and
-/// 0.02 m spacing; rounded up.
+/// matrix, step buffers) with wall particles: the peak resident size of
+/// `fluid-node run` on the 3D dam break grows by about 0.9 KiB per particle
+/// between 0.03 and 0.02 m spacing, and `fluid-scaling` measured 0.76–1.0
+/// kB per particle from 33 k to 1.4 M particles; rounded up.
 pub const BYTES_PER_PARTICLE: f64 = 1024.0;
+
+/// The same with polygon walls, per fluid particle: every particle is
+/// fluid, with more neighbours each, and the walls' lattice cells are
+/// tabulated; `fluid-scaling` measured 1.5–2.1 kB per particle from 9 k to
+/// 1 M particles; rounded up.
+pub const BYTES_PER_PARTICLE_POLYGONS: f64 = 2048.0;
 
 /// Memory assumed available where /proc/meminfo cannot be read, bytes.
 pub const FALLBACK_MEMORY: f64 = 8e9;
@@ -637,8 +644,16 @@ impl FluidSection {
         (fluid, fluid + obstacles + (outer - inner))
     }
 
+    /// Bytes per particle of this wall model.
+    pub fn bytes_per_particle(&self) -> f64 {
+        match self.walls {
+            WallModel::Polygons => BYTES_PER_PARTICLE_POLYGONS,
+            WallModel::Particles => BYTES_PER_PARTICLE,
+        }
+    }
+
     /// Refuse a scene whose estimated particles
-    /// ([`FluidSection::estimated_particles`], [`BYTES_PER_PARTICLE`] each)
+    /// ([`FluidSection::estimated_particles`], [`Self::bytes_per_particle`] each)
     /// need more memory than `limit` = (bytes, where the figure comes from).
     pub fn check_memory(&self, doc: &SceneDoc, limit: (f64, String)) -> Result<(), SceneError> {
         if let Some(gb) = self.max_memory_gb {
@@ -647,7 +662,7 @@ impl FluidSection {
             }
         }
         let (fluid, total) = self.estimated_particles();
-        let need = total * BYTES_PER_PARTICLE;
+        let need = total * self.bytes_per_particle();
         if need > limit.0 {
             return Err(doc.invalid(
                 "fluid.spacing",
@@ -836,7 +851,7 @@ impl FluidSection {
                     format!(
                         "{l0} m makes the tank {:.3e} spacings long along axis {a} (at most 1e5): about {total:.3e} particles ({fluid:.3e} fluid), {:.3e} GB",
                         v / l0,
-                        total * BYTES_PER_PARTICLE / 1e9
+                        total * self.bytes_per_particle() / 1e9
                     ),
                 ));
             }

@@ -3,7 +3,7 @@
 //! `fluid.spacing`, the count and the memory; `fluid.max_memory_gb` lets it
 //! go on; no shipped scene is refused.
 
-use fluid_node::config::{mem_available, memory_limit, BYTES_PER_PARTICLE};
+use fluid_node::config::{mem_available, memory_limit};
 use fluid_node::participant::{build, FluidScene};
 use scene::SceneDoc;
 
@@ -107,7 +107,7 @@ fn no_shipped_scene_needs_more_than_4_gb() {
         sc.fluid
             .check_memory(&d, (4e9, "in this test".into()))
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(total * BYTES_PER_PARTICLE < 4e9);
+        assert!(total * sc.fluid.bytes_per_particle() < 4e9);
         checked += 1;
     }
     assert!(checked >= 5, "only {checked} fluid scenes found in {dir}");
