@@ -7,7 +7,8 @@
 # 0.05 / 0.04 / 0.03 m (Richardson; about 40 min on 2 cores, left out with
 # --quick), coupling schemes, stability stress tests, savings (skip), the
 # hydroelastic study on the paper's 3D case (3 paired members, 5 thicknesses,
-# Courant 0.1 to 0.75 s; about 15 min, left out with --quick).
+# Courant 0.1 to 0.75 s; about 15 min, left out with --quick), the fluid's
+# cost and memory per particle from 10 k to 1.4 M particles (about 2 min).
 # About 1 h 15 min in all on this project's 2-core machine (20 min with --quick).
 set -euo pipefail
 out=${1:-bench}
@@ -26,6 +27,8 @@ if [ "$quick" != "--quick" ]; then
   log "fluid: 3D rigid dam break, Richardson on the first peak"
   "$bin/fluid-sweep" dam-break-3d --out "$out/fluid"
 fi
+log "fluid: cost and memory per particle, 10 k to 1.4 M particles"
+"$bin/fluid-scaling" --out "$out/scaling"
 log "coupling schemes"
 "$bin/coupler" bench coupling --out "$out/coupling"
 log "stability stress tests"
