@@ -9,8 +9,8 @@
 # (default 3): fluid-node with wall particles and with polygon walls
 # (fluid.walls = "polygons"), each at every step policy of --steps (Courant
 # number C, largest step DT s; default 0.1:1e-3,0.5:5e-3: the step of the
-# paper-case runs, and the peer's own largest step with the largest Courant
-# number measured stable), then the peer. Prints and writes OUT/peers.md and
+# paper-case runs, and Courant 0.5 under the peer's own largest step), then
+# the peer. Prints and writes OUT/peers.md and
 # OUT/peers.csv: medians of wall seconds per simulated second, steps,
 # particles, µs per particle per step, the wall ratio to the peer, and the time
 # the surge front first reaches 2.9 m (ours: probes.csv `front`; SPlisHSPlasH:
@@ -38,6 +38,10 @@ while [ $# -gt 0 ]; do
 done
 cd "$here"
 case $peer in splash|pysph) ;; *) die "--peer must be splash or pysph, not $peer" ;; esac
+IFS=, read -r -a policies <<< "$steps"
+for pol in "${policies[@]}"; do
+  case $pol in *:*) ;; *) die "--steps: \`$pol' is not C:DT (e.g. 0.5:5e-3)" ;; esac
+done
 fluid=target/release/fluid-node
 [ -x "$fluid" ] || die "$fluid missing: cargo build --release -p fluid-node"
 [ -f "$scene" ] || die "scene $scene not found"
@@ -83,16 +87,12 @@ ours() { # CONFIG RUNDIR COURANT DT [--set ...]
     --set run.end_time="$end" --set run.vtk=false "$@" > "$dir.log" 2>&1 \
     || die "fluid-node ($cfg) failed; its output: $dir.log"
 }
-IFS=, read -r -a policies <<< "$steps"
-for pol in "${policies[@]}"; do
-  case $pol in *:*) ;; *) die "--steps: \`$pol' is not C:DT (e.g. 0.5:5e-3)" ;; esac
-done
 if [ "$peer" = splash ]; then
   # SPlisHSPlasH resolves a relative scene path against its own install
   # directory: every path handed to it is absolute
   mkdir -p "$out/splash"
   sdir=$(cd "$out/splash" && pwd)
-  # the scene and the volume-map cache (SPlisHSPlasH writes Cache/ beside the
+  # the scene and the density-map cache (SPlisHSPlasH writes Cache/ beside the
   # scene) are shared by the repeats; a warm-up run builds the map untimed
   python3 deploy/peers/splash_scene.py "$scene" "$sdir/scene.json" --models "$models" \
     --fps "$fps" || die "writing the SPlisHSPlasH scene failed"
