@@ -111,7 +111,9 @@ peer_run() { # RUNDIR
       || die "SPlisHSPlasH failed; its output: $dir.log"
   else
     # PySPH's own dam_break_3d (its geometry and resolution, not ours)
-    (cd "$dir" && "$here/$venv/bin/pysph" run dam_break_3d --tf "$end" -d out \
+    # on both cores (--openmp), as ours and SPlisHSPlasH run; it compiles its
+    # kernels on the first run (cached in ~/.pysph), so take --repeats 2 or more
+    (cd "$dir" && "$here/$venv/bin/pysph" run dam_break_3d --openmp --tf "$end" -d out \
       --disable-output) > "$dir.log" 2>&1 || die "PySPH failed; its output: $dir.log"
   fi
   t1=$(now)

@@ -21,7 +21,7 @@ import sys
 out, end, at = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
 PEERS = {
     "splash": "SPlisHSPlasH 2.19 (DFSPH, density maps, its CFL step)",
-    "pysph": "PySPH dam_break_3d (its own scene)",
+    "pysph": "PySPH 1.0b2 dam_break_3d, WCSPH, OpenMP (its own scene: SPHERIC test 2)",
 }
 OURS = re.compile(r"ours-(particles|polygons)-c([0-9.]+)-dt([0-9.eE+-]+)$")
 
@@ -59,8 +59,23 @@ def splash(d):
 
 
 def pysph(d):
-    return dict(wall=float(open(os.path.join(d, "wall.txt")).read()), steps=None,
-                particles=None, us=None, arrival=None)
+    """PySPH: wall.txt, the particle total from its log, the steps from
+    out/profile_info.csv (Solver._get_timestep is called once per step and
+    once more at the start)."""
+    wall = float(open(os.path.join(d, "wall.txt")).read())
+    n = steps = us = None
+    log = d + ".log"
+    if os.path.exists(log):
+        m = re.search(r"Total: (\d+)", open(log).read())
+        n = int(m.group(1)) if m else None
+    prof = os.path.join(d, "out", "profile_info.csv")
+    if os.path.exists(prof):
+        for row in csv.DictReader(open(prof)):
+            if row["function"] == "Solver._get_timestep":
+                steps = int(row["calls"]) - 1
+    if n and steps:
+        us = wall * 1e6 / (steps * n)
+    return dict(wall=wall, steps=steps, particles=n, us=us, arrival=None)
 
 
 def med(xs):
