@@ -543,8 +543,10 @@ proptest! {
         bad in prop_oneof![Just("{ bad = 1 }"), Just("\"text\""), Just("[[1.0], [2.0]]"), Just("true")],
     ) {
         let (si, li, key) = &solver_keys()[ki];
-        // A structure's `name` is any string.
-        prop_assume!(!(key.ends_with(".name") && bad.starts_with('"')));
+        // A structure's `name` is any string, and a mesh's `file` any path
+        // (one that is not a readable mesh is refused when the geometry is built).
+        let free_text = key.ends_with(".name") || key.ends_with(".file");
+        prop_assume!(!(free_text && bad.starts_with('"')));
         let name = &scenes()[*si].0;
         let text = with_value(*si, *li, bad);
         let doc = match SceneDoc::from_text(name, &text, &[]) {
