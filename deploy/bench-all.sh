@@ -9,7 +9,7 @@
 # hydroelastic study on the paper's 3D case (3 paired members, 5 thicknesses,
 # Courant 0.1 to 0.75 s; about 15 min, left out with --quick), the fluid's
 # cost and memory per particle from 10 k to 1.4 M particles (about 2 min).
-# About 1 h 15 min in all on this project's 2-core machine (20 min with --quick).
+# About 1 h 17 min in all on this project's 2-core machine (22 min with --quick).
 set -euo pipefail
 out=${1:-bench}
 quick=${2:-}

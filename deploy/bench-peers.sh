@@ -12,7 +12,7 @@
 # paper-case runs, and Courant 0.5 under the peer's own largest step), then
 # the peer. Prints and writes OUT/peers.md and
 # OUT/peers.csv: medians of wall seconds per simulated second, steps,
-# particles, µs per particle per step, the wall ratio to the peer, and the time
+# particles, µs per particle per step, the wall ratio to SPlisHSPlasH, and the time
 # the surge front first reaches 2.9 m (ours: probes.csv `front`; SPlisHSPlasH:
 # its VTK particle files, deploy/peers/splash_front.py).
 # Uses target/release/fluid-node as built (cargo build --release -p fluid-node).
@@ -32,7 +32,7 @@ while [ $# -gt 0 ]; do
     --scene) scene=${2:?}; shift 2 ;;
     --no-polygons) polygons=0; shift ;;
     --steps) steps=${2:?}; shift 2 ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) die "unknown argument $1 (see --help)" ;;
   esac
 done
@@ -40,7 +40,7 @@ cd "$here"
 case $peer in splash|pysph) ;; *) die "--peer must be splash or pysph, not $peer" ;; esac
 IFS=, read -r -a policies <<< "$steps"
 for pol in "${policies[@]}"; do
-  case $pol in *:*) ;; *) die "--steps: \`$pol' is not C:DT (e.g. 0.5:5e-3)" ;; esac
+  [[ $pol =~ ^[0-9.]+:[0-9.eE+-]+$ ]] || die "--steps: \`$pol' is not C:DT (e.g. 0.5:5e-3, no spaces)"
 done
 fluid=target/release/fluid-node
 [ -x "$fluid" ] || die "$fluid missing: cargo build --release -p fluid-node"
@@ -78,6 +78,9 @@ else
 fi
 
 mkdir -p "$out"
+# the runs of an earlier benchmark in OUT (other --steps, --repeats, --end)
+# would be read into this one's table
+rm -rf "$out"/ours-* "$out/$peer"/run*
 spacing=$(python3 -c "import tomllib,sys; print(tomllib.load(open(sys.argv[1],'rb'))['fluid']['spacing'])" "$scene")
 now() { date +%s.%N; }
 ours() { # CONFIG RUNDIR COURANT DT [--set ...]
@@ -101,6 +104,13 @@ if [ "$peer" = splash ]; then
     --output-dir "$sdir/warmup" "$sdir/scene.json" > "$sdir/warmup.log" 2>&1 \
     || die "SPlisHSPlasH failed on its scene; its output: $sdir/warmup.log"
 fi
+if [ "$peer" = pysph ]; then
+  # PySPH compiles its kernels on the first run (cached in ~/.pysph): untimed
+  log "PySPH warm-up (compiles its kernels)"
+  mkdir -p "$out/pysph"
+  (cd "$out/pysph" && "$here/$venv/bin/pysph" run dam_break_3d --openmp --tf 1e-4 -d warmup \
+    --disable-output) > "$out/pysph/warmup.log" 2>&1 || die "PySPH failed; its output: $out/pysph/warmup.log"
+fi
 peer_run() { # RUNDIR
   local dir=$1 t0 t1
   rm -rf "$dir"; mkdir -p "$dir"
@@ -111,8 +121,7 @@ peer_run() { # RUNDIR
       || die "SPlisHSPlasH failed; its output: $dir.log"
   else
     # PySPH's own dam_break_3d (its geometry and resolution, not ours)
-    # on both cores (--openmp), as ours and SPlisHSPlasH run; it compiles its
-    # kernels on the first run (cached in ~/.pysph), so take --repeats 2 or more
+    # on both cores (--openmp), as ours and SPlisHSPlasH run
     (cd "$dir" && "$here/$venv/bin/pysph" run dam_break_3d --openmp --tf "$end" -d out \
       --disable-output) > "$dir.log" 2>&1 || die "PySPH failed; its output: $dir.log"
   fi

@@ -22,7 +22,7 @@ lives inside it; no wall particles. The boundary is a density map
 maps of the examples (method 2, Bender et al. 2019) threw the water to the
 tank's lid within 0.01 s whenever a particle started within one diameter of
 a wall, at map cells of 0.5 to 2.6 kernel supports and at steps down to
-2e-4 s, while density maps ran the same start to 2.0 s. The water is one
+2e-4 s; on density maps the water sampled as below runs to 2.0 s. The water is one
 FluidBlock per [[fluid.water]] box with the box's own corners, sampled by
 SPlisHSPlasH (denseMode 0) at one diameter, particleRadius = spacing / 2:
 its particles sit one diameter clear of every face of the box (39 x 19 x

@@ -5,11 +5,13 @@
 
 OUT/<config>/run<k>/ holds one run each; ours are the configs
 ours-<particles|polygons>-c<C>-dt<DT> (walls, Courant number, largest step),
-and the ratio column is each row's wall time over the peer's. Ours (fluid-node): summary.json
+and the ratio column is each row's wall time over SPlisHSPlasH's (which runs
+our scene; PySPH runs its own, so no ratio). Ours (fluid-node): summary.json
 (wall_time_s, steps, particles_total, us_per_particle_step) and probes.csv
 (column `front`). Peers: wall.txt (the process's wall seconds, measured by
 the script), and for SPlisHSPlasH log/SPH_log.txt (particles, time-step
-sums) and front.json (splash_front.py); for PySPH only the wall time.
+sums) and front.json (splash_front.py); for PySPH the particles from its
+log and the steps from out/profile_info.csv.
 """
 import csv
 import json
@@ -71,7 +73,7 @@ def pysph(d):
     prof = os.path.join(d, "out", "profile_info.csv")
     if os.path.exists(prof):
         for row in csv.DictReader(open(prof)):
-            if row["function"] == "Solver._get_timestep":
+            if row.get("function") == "Solver._get_timestep" and row.get("calls", "").isdigit():
                 steps = int(row["calls"]) - 1
     if n and steps:
         us = wall * 1e6 / (steps * n)
@@ -100,10 +102,11 @@ for cfg in configs:
     m["walls"] = [r["wall"] for r in rs]
     rows.append((cfg, m))
 
-ref = next((m["wall"] for c, m in rows if c in PEERS), None)
+# the ratio is to SPlisHSPlasH, which runs our scene; PySPH runs its own
+ref = next((m["wall"] for c, m in rows if c == "splash"), None)
 fmt = lambda v, f: "–" if v is None else format(v, f)
 lines = [
-    f"| run ({end:g} s simulated, medians of n) | n | wall s per simulated s | steps | particles | µs per particle per step | wall ratio to the peer | front ≥ {at:g} m at (s) |",
+    f"| run ({end:g} s simulated, medians of n) | n | wall s per simulated s | steps | particles | µs per particle per step | wall ratio to SPlisHSPlasH | front ≥ {at:g} m at (s) |",
     "|---|---|---|---|---|---|---|---|",
 ]
 for cfg, m in rows:

@@ -518,9 +518,10 @@ pub const COURANT_REFUSE: f64 = 5.0;
 pub const BYTES_PER_PARTICLE: f64 = 1024.0;
 
 /// The same with polygon walls, per fluid particle: every particle is
-/// fluid, with more neighbours each, and the walls' lattice cells are
-/// tabulated; `fluid-scaling` measured 1.5–2.1 kB per particle from 9 k to
-/// 1 M particles; rounded up.
+/// fluid, and the walls' lattice cells are tabulated. `fluid-scaling`
+/// measured 1.5–2.1 kB of peak resident memory per particle from 9 k to
+/// 1 M particles (the smallest sizes carry the process's fixed part), and
+/// 1.47 kB per added particle from 0.3 M to 1 M; rounded up from that.
 pub const BYTES_PER_PARTICLE_POLYGONS: f64 = 2048.0;
 
 /// Memory assumed available where /proc/meminfo cannot be read, bytes.

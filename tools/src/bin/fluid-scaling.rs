@@ -79,6 +79,13 @@ fn try_main() -> Result<()> {
     }
     write_plots(&out, &rows)?;
     println!("wrote {}", out.join("fluid-scaling.md").display());
+    let failed = rows.iter().filter(|r| r.2.is_err()).count();
+    if failed > 0 {
+        bail!(
+            "{failed} of {} sizes failed (their rows in fluid-scaling.md say why)",
+            rows.len()
+        );
+    }
     Ok(())
 }
 
@@ -184,13 +191,15 @@ fn one_size(
     steps: usize,
     extra: &[String],
 ) -> Result<Value> {
-    let mut sets = vec![
+    // The user's overrides first: the spacing, walls and step the table is
+    // labelled with win.
+    let mut sets = extra.to_vec();
+    sets.extend([
         format!("fluid.spacing={spacing}"),
         format!("fluid.walls=\"{walls}\""),
         "fluid.dt=1e-4".to_string(),
         "run.vtk=false".to_string(),
-    ];
-    sets.extend(extra.iter().cloned());
+    ]);
     let doc = SceneDoc::load(scene, &sets)?;
     let t = Instant::now();
     let (_, mut fluid) = build(&doc)?;
@@ -206,7 +215,7 @@ fn one_size(
     }
     let n = fluid.len();
     wall.sort_by(f64::total_cmp);
-    let median = wall[wall.len() / 2];
+    let median = 0.5 * (wall[(wall.len() - 1) / 2] + wall[wall.len() / 2]);
     let sum = |f: fn(&StepStats) -> f64| stats.iter().map(f).sum::<f64>();
     let ppe = sum(|s| s.time_assemble + s.time_solve);
     let all =
@@ -335,6 +344,8 @@ fn write_plots(out: &Path, rows: &[Row]) -> Result<()> {
         ),
     ];
     for (file, title, y, key) in plots {
+        // No plot from an earlier study stays beside this one's table.
+        let _ = std::fs::remove_file(out.join(file));
         log_log_plot(&out.join(file), title, "particles (total)", y, &series(key))?;
     }
     Ok(())
