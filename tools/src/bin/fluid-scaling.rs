@@ -252,53 +252,133 @@ fn peak_memory_bytes() -> Result<f64> {
 
 type Row = (String, f64, Result<Value, String>);
 
+/// A measured column of the tables: its Markdown and CSV headers, the JSON
+/// key it comes from, and each table's scale and digits.
+struct Col {
+    md: &'static str,
+    csv: &'static str,
+    key: &'static str,
+    scale: (f64, f64),
+    digits: (usize, usize),
+}
+
+/// (Markdown header, CSV header, JSON key, (CSV, Markdown) scale and digits).
+const fn col(
+    md: &'static str,
+    csv: &'static str,
+    key: &'static str,
+    scale: (f64, f64),
+    digits: (usize, usize),
+) -> Col {
+    Col {
+        md,
+        csv,
+        key,
+        scale,
+        digits,
+    }
+}
+
+const MIB: f64 = 1.0 / 1048576.0;
+const COLUMNS: [Col; 10] = [
+    col(
+        "fluid",
+        "particles_fluid",
+        "particles_fluid",
+        (1.0, 1.0),
+        (0, 0),
+    ),
+    col(
+        "total",
+        "particles_total",
+        "particles_total",
+        (1.0, 1.0),
+        (0, 0),
+    ),
+    col("set-up (s)", "setup_s", "setup_s", (1.0, 1.0), (3, 2)),
+    col("step (s)", "step_s", "step_s", (1.0, 1.0), (4, 3)),
+    col(
+        "µs per particle per step",
+        "us_per_particle_step",
+        "us_per_particle_step",
+        (1.0, 1.0),
+        (4, 3),
+    ),
+    col(
+        "µs per fluid particle per step",
+        "us_per_fluid_particle_step",
+        "us_per_fluid_particle_step",
+        (1.0, 1.0),
+        (4, 3),
+    ),
+    col(
+        "PPE iterations",
+        "ppe_iterations",
+        "ppe_iterations",
+        (1.0, 1.0),
+        (1, 1),
+    ),
+    col(
+        "PPE share (%)",
+        "ppe_share",
+        "ppe_share",
+        (1.0, 100.0),
+        (3, 0),
+    ),
+    col(
+        "peak memory (MiB)",
+        "peak_memory_mib",
+        "peak_memory_bytes",
+        (MIB, MIB),
+        (1, 0),
+    ),
+    col(
+        "bytes per particle",
+        "bytes_per_particle",
+        "bytes_per_particle",
+        (1.0, 1.0),
+        (0, 0),
+    ),
+];
+
 fn write_tables(out: &Path, rows: &[Row], a: &Args) -> Result<()> {
-    let cols = "walls,spacing_m,particles_fluid,particles_total,setup_s,step_s,us_per_particle_step,us_per_fluid_particle_step,ppe_iterations,ppe_share,peak_memory_mib,bytes_per_particle,error";
-    let mut csv = format!("{cols}\n");
+    let csv_cols: Vec<&str> = COLUMNS.iter().map(|c| c.csv).collect();
+    let mut csv = format!("walls,spacing_m,{},error\n", csv_cols.join(","));
     let mut md = format!(
         "Scene {}, {} steps of Δt = 1e-4 s from the column at rest (after one untimed step), one process per row; threads {}.\n\n",
         a.scene.display(),
         a.steps,
         rayon::current_num_threads()
     );
-    md.push_str("| walls | spacing (m) | fluid | total | set-up (s) | step (s) | µs per particle per step | µs per fluid particle per step | PPE iterations | PPE share | peak memory (MiB) | bytes per particle |\n");
-    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let heads: Vec<&str> = COLUMNS.iter().map(|c| c.md).collect();
+    let _ = writeln!(md, "| walls | spacing (m) | {} |", heads.join(" | "));
+    let _ = writeln!(md, "|---|---|{}", "---|".repeat(COLUMNS.len()));
     for (w, s, r) in rows {
         match r {
             Ok(v) => {
-                let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
-                let mib = f("peak_memory_bytes") / 1048576.0;
-                let _ = writeln!(
-                    csv,
-                    "{w},{s},{},{},{:.3},{:.4},{:.4},{:.4},{:.1},{:.3},{mib:.1},{:.0},",
-                    f("particles_fluid"),
-                    f("particles_total"),
-                    f("setup_s"),
-                    f("step_s"),
-                    f("us_per_particle_step"),
-                    f("us_per_fluid_particle_step"),
-                    f("ppe_iterations"),
-                    f("ppe_share"),
-                    f("bytes_per_particle")
-                );
-                let _ = writeln!(
-                    md,
-                    "| {w} | {s} | {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.1} | {:.0} % | {mib:.0} | {:.0} |",
-                    f("particles_fluid"),
-                    f("particles_total"),
-                    f("setup_s"),
-                    f("step_s"),
-                    f("us_per_particle_step"),
-                    f("us_per_fluid_particle_step"),
-                    f("ppe_iterations"),
-                    100.0 * f("ppe_share"),
-                    f("bytes_per_particle")
-                );
+                let cell = |c: &Col, scale: f64, digits: usize| {
+                    let x = v[c.key].as_f64().unwrap_or(f64::NAN) * scale;
+                    format!("{x:.digits$}")
+                };
+                let c: Vec<String> = COLUMNS
+                    .iter()
+                    .map(|k| cell(k, k.scale.0, k.digits.0))
+                    .collect();
+                let m: Vec<String> = COLUMNS
+                    .iter()
+                    .map(|k| cell(k, k.scale.1, k.digits.1))
+                    .collect();
+                let _ = writeln!(csv, "{w},{s},{},", c.join(","));
+                let _ = writeln!(md, "| {w} | {s} | {} |", m.join(" | "));
             }
             Err(e) => {
                 let e1 = e.replace([',', '|', '\n'], " ");
-                let _ = writeln!(csv, "{w},{s},,,,,,,,,,,{e1}");
-                let _ = writeln!(md, "| {w} | {s} | failed: {e1} ||||||||||");
+                let _ = writeln!(csv, "{w},{s},{}{e1}", ",".repeat(COLUMNS.len()));
+                let _ = writeln!(
+                    md,
+                    "| {w} | {s} | failed: {e1} |{}",
+                    "|".repeat(COLUMNS.len() - 1)
+                );
             }
         }
     }
