@@ -34,6 +34,22 @@ pub enum OnMaxIterations {
     Accept,
 }
 
+/// How interface data goes between the fluid's points and the structure's
+/// nodes.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum MappingKind {
+    /// Shape functions where both sides allow them (the fluid's points
+    /// sample a wall surface and the structure sends its elements), KFBI
+    /// otherwise.
+    #[default]
+    Auto,
+    /// Kernel-function-based interpolation (eqs. 17–18, `kfbi.rs`).
+    Kfbi,
+    /// The structure's element shape functions (`shape.rs`).
+    ShapeFunctions,
+}
+
 /// `[coupling]`.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -92,9 +108,13 @@ pub struct CouplingConfig {
     #[serde(default)]
     pub radius: Option<f64>,
     /// KFBI samples per side of each particle's patch (1 = the paper's
-    /// point-wise KFBI). Default 3.
+    /// point-wise KFBI), and the shape functions' samples per side of each
+    /// surface patch. Default 3.
     #[serde(default = "d_sub")]
     pub subsamples: usize,
+    /// `"auto"` (default), `"kfbi"` or `"shape_functions"`.
+    #[serde(default)]
+    pub mapping: MappingKind,
     /// Skip the structure solve and the exchange while the wall is dry and
     /// the structure at rest (exact: the skipped solve would return zeros).
     /// Default true.
@@ -196,6 +216,7 @@ impl Default for CouplingConfig {
             filter: d_filter(),
             radius: None,
             subsamples: d_sub(),
+            mapping: MappingKind::Auto,
             skip_dry: true,
             defer_fluid: true,
             rebuild_mapping: false,

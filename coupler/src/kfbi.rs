@@ -142,15 +142,51 @@ pub struct Parts<'a> {
 }
 
 impl Parts<'_> {
-    fn particle(&self, i: usize) -> u32 {
+    pub(crate) fn particle(&self, i: usize) -> u32 {
         self.particles.get(i).copied().unwrap_or(0)
     }
-    fn node(&self, n: usize) -> u32 {
+    pub(crate) fn node(&self, n: usize) -> u32 {
         self.nodes.get(n).copied().unwrap_or(0)
     }
     fn several(&self) -> bool {
         self.particles.iter().chain(self.nodes).any(|&k| k > 0)
     }
+}
+
+/// Interface point `i`'s patch as `ns` × `ns` samples (`ns` in 2D), each
+/// with its weight: a square of the point's area (a segment of its length
+/// in 2D) in the plane normal to the point's normal, centred on the point.
+pub(crate) fn patch_samples(patches: &Patches<'_>, i: usize, ns: usize) -> Vec<([f64; 3], f64)> {
+    let dim = patches.dim;
+    let p = patches.points[i];
+    let (t1, t2) = tangents(&patches.normals[i], dim);
+    let side = if dim == 2 {
+        patches.areas[i]
+    } else {
+        patches.areas[i].max(0.0).sqrt()
+    };
+    let offs: Vec<f64> = (0..ns)
+        .map(|k| ((k as f64 + 0.5) / ns as f64 - 0.5) * side)
+        .collect();
+    let mut out = Vec::new();
+    let (o2, w) = if dim == 2 {
+        (vec![0.0], 1.0 / ns as f64)
+    } else {
+        (offs.clone(), 1.0 / (ns * ns) as f64)
+    };
+    for a in &offs {
+        for b in &o2 {
+            out.push((
+                [
+                    p[0] + a * t1[0] + b * t2[0],
+                    p[1] + a * t1[1] + b * t2[1],
+                    p[2] + a * t1[2] + b * t2[2],
+                ],
+                w,
+            ));
+        }
+    }
+    out
 }
 
 fn tangents(n: &[f64; 3], dim: usize) -> ([f64; 3], [f64; 3]) {
@@ -251,7 +287,7 @@ fn row(
 }
 
 /// Particle `i`'s sample `q` sees no node (of its part).
-fn orphan(i: usize, q: &[f64; 3], parts: Parts<'_>, radius: f64) -> MappingError {
+pub(crate) fn orphan(i: usize, q: &[f64; 3], parts: Parts<'_>, radius: f64) -> MappingError {
     let (index, x, y, z) = (i, q[0], q[1], q[2]);
     if parts.several() {
         MappingError::OrphanInPart {
@@ -337,38 +373,7 @@ impl Kfbi {
             }
         }
         let ns = subsamples.max(1);
-        let dim = patches.dim;
-        Self::build(n, nodes, radius, parts, |i| {
-            let p = patches.points[i];
-            let (t1, t2) = tangents(&patches.normals[i], dim);
-            let side = if dim == 2 {
-                patches.areas[i]
-            } else {
-                patches.areas[i].max(0.0).sqrt()
-            };
-            let offs: Vec<f64> = (0..ns)
-                .map(|k| ((k as f64 + 0.5) / ns as f64 - 0.5) * side)
-                .collect();
-            let mut out = Vec::new();
-            let (o2, w) = if dim == 2 {
-                (vec![0.0], 1.0 / ns as f64)
-            } else {
-                (offs.clone(), 1.0 / (ns * ns) as f64)
-            };
-            for a in &offs {
-                for b in &o2 {
-                    out.push((
-                        [
-                            p[0] + a * t1[0] + b * t2[0],
-                            p[1] + a * t1[1] + b * t2[1],
-                            p[2] + a * t1[2] + b * t2[2],
-                        ],
-                        w,
-                    ));
-                }
-            }
-            out
-        })
+        Self::build(n, nodes, radius, parts, |i| patch_samples(&patches, i, ns))
     }
 
     fn build(
@@ -388,6 +393,18 @@ impl Kfbi {
             .into_par_iter()
             .map(|i| row(i, &samples(i), nodes, parts, radius))
             .collect();
+        Self::from_rows(rows, nodes, radius, parts)
+    }
+
+    /// The matrix of the rows `rows` (each (node, weight) pairs summing to
+    /// one), checked that every node is in some row.
+    pub(crate) fn from_rows(
+        rows: Vec<Result<Vec<(usize, f64)>, MappingError>>,
+        nodes: &[[f64; 3]],
+        radius: f64,
+        parts: Parts<'_>,
+    ) -> Result<Self, MappingError> {
+        let n_particles = rows.len();
         let mut offsets = Vec::with_capacity(n_particles + 1);
         let mut cols = Vec::new();
         let mut vals = Vec::new();

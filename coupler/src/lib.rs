@@ -3,6 +3,8 @@
 //! - [`kfbi`]: kernel-function-based interpolation (paper eqs. 17–18) between
 //!   interface particles and structure nodes, built once per run as a sparse
 //!   row-normalized matrix; consistent for displacements, conservative for forces.
+//! - [`shape`]: the shape-function mapping between the polygon walls'
+//!   surface patches and the structure's elements (same matrix type).
 //! - [`acceleration`]: constant relaxation, Aitken, IQN-ILS (with reuse of
 //!   past windows and a QR filter).
 //! - [`config`]: the `[coupling]` scene section.
@@ -22,3 +24,4 @@ pub mod config;
 pub mod kfbi;
 pub mod run;
 pub mod scheme;
+pub mod shape;

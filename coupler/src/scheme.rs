@@ -16,7 +16,7 @@
 //! sub-steps internally: nothing is exchanged).
 
 use crate::acceleration::Accelerator;
-use crate::config::{CouplingConfig, OnMaxIterations, SchemeKind};
+use crate::config::{CouplingConfig, MappingKind, OnMaxIterations, SchemeKind};
 use crate::kfbi::{pressure_forces, Kfbi, MappingError, Parts, Patches};
 use proto::{
     field, Advance, AdvanceReply, Configure, ConfigureReply, Field, InterfaceMesh, Participant,
@@ -419,16 +419,75 @@ fn build_map(
         particles: &fm.parts,
         nodes: &sm.parts,
     };
-    let m = Kfbi::with_parts(patches, &sm.points, parts, radius, cfg.subsamples)?;
-    tracing::info!(
-        particles = m.particles(),
-        nodes = m.nodes(),
-        nnz = m.nnz(),
-        structures = ns,
-        radius,
-        "KFBI mapping built"
-    );
+    let m = if shape_functions(fm, sm, cfg)? {
+        // A patch lies on an element within the radius of its plane: the
+        // polygon wall's face is half a spacing off a plate laid through
+        // the wall particles' centres.
+        let m = crate::shape::build(
+            patches,
+            &sm.points,
+            &sm.elements,
+            parts,
+            radius,
+            cfg.subsamples,
+        )?;
+        tracing::info!(
+            patches = m.particles(),
+            nodes = m.nodes(),
+            nnz = m.nnz(),
+            structures = ns,
+            "shape-function mapping built"
+        );
+        m
+    } else {
+        let m = Kfbi::with_parts(patches, &sm.points, parts, radius, cfg.subsamples)?;
+        tracing::info!(
+            particles = m.particles(),
+            nodes = m.nodes(),
+            nnz = m.nnz(),
+            structures = ns,
+            radius,
+            "KFBI mapping built"
+        );
+        m
+    };
     Ok((m, radius, dim))
+}
+
+/// Does `coupling.mapping` choose the shape functions for these meshes?
+/// `"shape_functions"` needs the structure's elements and a fluid that
+/// samples its wall's surface; `"auto"` takes them when both are there.
+fn shape_functions(
+    fm: &InterfaceMesh,
+    sm: &InterfaceMesh,
+    cfg: &CouplingConfig,
+) -> Result<bool, CouplingError> {
+    let possible = fm.surface && !sm.elements.is_empty();
+    match cfg.mapping {
+        MappingKind::Kfbi => Ok(false),
+        MappingKind::Auto => Ok(possible && !cfg.rebuild_mapping),
+        MappingKind::ShapeFunctions if cfg.rebuild_mapping => Err(CouplingError::Config {
+            key: "coupling.rebuild_mapping",
+            reason: "rebuilding the mapping on the deformed interface is for KFBI; the \
+                     shape functions follow the elements themselves"
+                .into(),
+        }),
+        MappingKind::ShapeFunctions if possible => Ok(true),
+        MappingKind::ShapeFunctions => Err(CouplingError::Config {
+            key: "coupling.mapping",
+            reason: format!(
+                "\"shape_functions\" needs the structure's surface elements ({} sent) and a \
+                 fluid whose interface samples its wall's surface ({}): use fluid.walls = \
+                 \"polygons\", or \"kfbi\"",
+                sm.elements.len(),
+                if fm.surface {
+                    "it does"
+                } else {
+                    "its interface is wall particles"
+                }
+            ),
+        }),
+    }
 }
 
 impl Coupling {

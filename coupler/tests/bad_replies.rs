@@ -27,6 +27,7 @@ fn square() -> InterfaceMesh {
         areas: vec![0.25; 4],
         parts: Vec::new(),
         points,
+        ..Default::default()
     }
 }
 

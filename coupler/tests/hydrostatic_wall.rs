@@ -10,7 +10,7 @@
 
 mod common;
 
-use coupler::config::{CouplingConfig, SchemeKind};
+use coupler::config::{CouplingConfig, MappingKind, SchemeKind};
 use coupler::run::{run, Quiet, RunOptions};
 use coupler::scheme::Coupling;
 use fluid_node::participant::FluidParticipant;
@@ -48,10 +48,10 @@ struct Rest {
     p_sd: f64,
 }
 
-fn run_scheme(scheme: SchemeKind, sets: &[&str], ys: &[f64]) -> Rest {
+fn run_scheme(scheme: (SchemeKind, MappingKind), sets: &[&str], ys: &[f64]) -> Rest {
     let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
     let path = common::shipped("hydrostatic-2d-elastic-wall.toml");
-    let csv = common::resting_rows(&path, scheme, &sets, 0.4);
+    let csv = common::resting_rows_mapped(&path, scheme, &sets, 0.4);
     let stats = |from: f64, names: &[&str]| {
         let names: Vec<String> = names.iter().map(|n| n.to_string()).collect();
         probe_stats(&csv, "hydrostatic-wall", from, f64::INFINITY, &names).unwrap()
@@ -81,9 +81,14 @@ fn check_deflection(sets: &[&str], tol: f64) {
 /// [`check_deflection`] for a beam of length `l` from the floor up (the
 /// whole wall, or a `tank.flexible_patch` of it), at the heights `ys`.
 fn check_wall(sets: &[&str], tol: f64, l: f64, ys: &[f64]) {
+    check_mapped(MappingKind::Auto, sets, tol, (l, ys));
+}
+
+/// [`check_wall`] with the mapping `mapping`.
+fn check_mapped(mapping: MappingKind, sets: &[&str], tol: f64, (l, ys): (f64, &[f64])) {
     let p_exact = 1000.0 * 9.81 * (H - 0.005);
     for scheme in [SchemeKind::Explicit, SchemeKind::Implicit] {
-        let rest = run_scheme(scheme, sets, ys);
+        let rest = run_scheme((scheme, mapping), sets, ys);
         for (y, w) in ys.iter().zip(&rest.w) {
             let exact = analytic(*y, l);
             let err = (w - exact).abs() / exact;
@@ -130,6 +135,30 @@ fn a_flexible_patch_of_the_wall_deflects_as_its_own_beam() {
         0.05,
         0.15,
         &[0.05, 0.10],
+    );
+}
+
+/// The same wall as a polygon wall (`fluid.walls = "polygons"`): the face
+/// is the beam's own surface, moved and loaded through its elements'
+/// shape functions (`coupler/src/shape.rs`). Within 3 % of the beam;
+/// measured over 0.3–0.4 s 1.9–2.3 % below it with either scheme (over
+/// 0.3–1.5 s of the shipped scene, implicit: 0.06–0.23 % below).
+#[test]
+fn a_polygon_wall_deflects_as_the_beam_through_its_shape_functions() {
+    check_deflection(&["fluid.walls=\"polygons\""], 0.03);
+}
+
+/// KFBI on the polygon wall's patches (`coupling.mapping = "kfbi"`), the
+/// mapping the shape functions are compared with: within 5 % (measured
+/// 1.9–2.1 % below over 0.3–0.4 s; on this smooth load the two agree).
+#[test]
+fn kfbi_maps_the_polygon_walls_patches_too() {
+    let ys = [0.05, 0.10, 0.15];
+    check_mapped(
+        MappingKind::Kfbi,
+        &["fluid.walls=\"polygons\""],
+        0.05,
+        (L, &ys),
     );
 }
 

@@ -45,6 +45,7 @@ impl Participant for Oscillators {
                 normals: vec![[0.0, 0.0, 1.0]; n],
                 areas: vec![0.0; n],
                 parts: Vec::new(),
+                ..Default::default()
             },
             probes: vec!["x0".into()],
             dt_max: self.dt_max,
@@ -149,6 +150,7 @@ impl Participant for AddedMassFluid {
                 normals: vec![[0.0, 0.0, -1.0]; n],
                 areas: vec![self.area; n],
                 parts: Vec::new(),
+                ..Default::default()
             },
             probes: vec![],
             dt_max: 1e-3,

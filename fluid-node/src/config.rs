@@ -1093,8 +1093,9 @@ impl FluidSection {
         Ok(())
     }
 
-    /// Polygon walls are rigid: the flexible face needs the particle walls;
-    /// meshes need polygon walls, 3D and a positive scale.
+    /// Polygon walls make the tank's flexible face, not a flexible body:
+    /// that needs the particle walls; meshes need polygon walls, 3D and a
+    /// positive scale.
     fn check_walls(&self, doc: &SceneDoc) -> Result<(), SceneError> {
         for (i, m) in self.mesh.iter().enumerate() {
             if self.walls != WallModel::Polygons || self.dim() != 3 {
@@ -1113,16 +1114,10 @@ impl FluidSection {
                 return Err(doc.invalid(format!("fluid.mesh[{i}].offset"), "must be finite"));
             }
         }
-        if self.walls == WallModel::Polygons && self.tank.flexible_wall.is_some() {
-            return Err(doc.invalid(
-                "fluid.walls",
-                "\"polygons\" makes rigid walls only; a scene with fluid.tank.flexible_wall needs \"particles\"",
-            ));
-        }
         if self.walls == WallModel::Polygons && !self.flexible_body.is_empty() {
             return Err(doc.invalid(
                 "fluid.walls",
-                "\"polygons\" makes rigid walls only; a scene with a fluid.flexible_body needs \"particles\"",
+                "\"polygons\" makes the tank's walls and its flexible face only; a scene with a fluid.flexible_body needs \"particles\"",
             ));
         }
         Ok(())

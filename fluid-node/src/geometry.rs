@@ -47,6 +47,11 @@ pub struct Generated {
     pub iface_part: Vec<u32>,
     /// Cells per axis of the tank interior.
     pub cells: [i64; 3],
+    /// With polygon walls, each interface point's rest position: the
+    /// centre of a flexible-patch wall cell moved onto the face (the wall's
+    /// surface), by interface index; empty with particle walls (their
+    /// interface points are the patch's wall particles).
+    pub iface_rest: Vec<[f64; 3]>,
 }
 
 /// Build the particles of `f` (assumed validated): fluid, then the tank's
@@ -60,7 +65,9 @@ pub fn generate(f: &FluidSection) -> Generated {
     };
     add_fluid(&mut g, f, &lat);
     if f.walls == WallModel::Polygons {
-        // The walls are surfaces (`wall_surface`): no boundary particles.
+        // The walls are surfaces (`wall_surface`): no boundary particles;
+        // the flexible face's interface is its cells' patches on the face.
+        add_face_patches(&mut g, &lat);
         return g;
     }
     let boundary = tank_boundary(&lat);
@@ -262,6 +269,29 @@ fn add_fluid(g: &mut Generated, f: &FluidSection, lat: &Lattice) {
                     g.push(p, Kind::Fluid, id, NONE);
                 }
             }
+        }
+    }
+}
+
+/// With polygon walls: one interface point per wall cell of the flexible
+/// patch, in lattice order, at the cell's centre moved onto the face.
+fn add_face_patches(g: &mut Generated, lat: &Lattice) {
+    let Some(fc) = lat.face else {
+        return;
+    };
+    let (a, max_side) = fc.axis_side();
+    let face = lat.lo[a]
+        + if max_side {
+            lat.n[a] as f64 * lat.l0
+        } else {
+            0.0
+        };
+    for (idx, _) in tank_boundary(lat) {
+        if lat.patch_of(idx) == Some(true) {
+            g.new_interface(a, !max_side, 0);
+            let mut x = lat.centre(idx);
+            x[a] = face;
+            g.iface_rest.push(x);
         }
     }
 }

@@ -35,7 +35,8 @@ pub struct Params {
     /// iterate) recomputes V*, r* and the surface stage only for the wall
     /// patch's particles and the particles that list one; the others keep
     /// the previous pass's values, which are the same bit for bit. On by
-    /// default; off only to check that claim.
+    /// default (off only to check that claim), and off with a flexible
+    /// polygon wall.
     pub incremental_repeats: bool,
     /// `fluid.reorder_interval`.
     pub reorder: u32,
@@ -52,6 +53,9 @@ pub struct Params {
     pub interface_normals: Vec<[f64; 3]>,
     /// Each interface particle's structure (`Generated::iface_part`).
     pub interface_parts: Vec<u32>,
+    /// With polygon walls, each interface patch's rest centre on the face
+    /// (`Generated::iface_rest`); empty with particle walls.
+    pub interface_rest: Vec<[f64; 3]>,
     /// The polygon walls (`fluid.walls = "polygons"`); None: particle walls.
     pub polygons: Option<Polygons>,
 }
@@ -77,7 +81,12 @@ impl Params {
             // spacings: deeper than any point in reach).
             let surface = WallSurface::new(f, (lo, hi), f64::from(f.tank.wall_layers) * l0);
             Polygons::new(surface, dim, l0, (rn.re, rl.re))
+                .with_flexible_face(&gen.iface_rest, face_normal(face))
         });
+        // A repeat recomputes only what the wall particles of the patch
+        // reach; a polygon wall's face reaches the particles' wall sums,
+        // which a repeat keeps, so its repeats are whole steps.
+        let incremental_repeats = !polygons.as_ref().is_some_and(Polygons::is_flexible);
         Params {
             dim,
             l0,
@@ -91,7 +100,7 @@ impl Params {
             ppe: f.ppe.clone(),
             surface: f.surface.clone(),
             stabilization: f.stabilization.clone(),
-            incremental_repeats: true,
+            incremental_repeats,
             reorder: f.reorder_interval,
             lo,
             hi,
@@ -101,6 +110,7 @@ impl Params {
             n_interface: gen.n_interface,
             interface_normals: gen.iface_normal.clone(),
             interface_parts: gen.iface_part.clone(),
+            interface_rest: gen.iface_rest.clone(),
             polygons,
         }
     }

@@ -146,6 +146,8 @@ impl FluidParticipant {
             } else {
                 Vec::new()
             },
+            elements: Vec::new(),
+            surface: p.polygons.is_some(),
         }
     }
 }

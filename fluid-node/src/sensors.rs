@@ -231,40 +231,54 @@ impl SensorSet {
             return Vec::new();
         }
         let re = self.faces.iter().map(|f| f.radius).fold(0.0, f64::max);
-        let (lo, hi) = self.reach_box(re);
-        let near: Vec<usize> = (0..s.pos.len())
-            .into_par_iter()
-            .filter(|&i| {
-                s.kind[i] == Kind::Fluid
-                    && (0..3).all(|a| s.pos[i][a] >= lo[a] && s.pos[i][a] <= hi[a])
-            })
-            .collect();
-        let bins = Bins::new(&near, s, lo, hi, re);
+        let all = self.faces.iter().flat_map(|f| &f.points);
+        let fluid = (&s.pos[..], &s.pressure[..], &s.kind[..]);
+        let bins = Bins::around(all, re, fluid);
         self.faces
             .iter()
             .map(|f| {
                 let sum: f64 = f
                     .points
                     .par_iter()
-                    .map(|x| shepard(x, f.radius, &bins, s, &self.rho_g))
+                    .map(|x| shepard(x, f.radius, &bins, fluid, &self.rho_g))
                     .sum();
                 sum / f.points.len() as f64
             })
             .collect()
     }
+}
 
-    /// The box of all sample points widened by `re`.
-    fn reach_box(&self, re: f64) -> ([f64; 3], [f64; 3]) {
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for x in self.faces.iter().flat_map(|f| &f.points) {
-            for a in 0..3 {
-                lo[a] = lo[a].min(x[a] - re);
-                hi[a] = hi[a].max(x[a] + re);
-            }
-        }
-        (lo, hi)
+/// The fluid's pressure at each of `points` as a sensor reads it (the
+/// Shepard mean within `re`, each particle's pressure carried there
+/// hydrostatically): `fluid` = positions, pressures and kinds, `rho_g` =
+/// ρ g. The polygon walls' flexible face reads its patches' pressures so.
+pub(crate) fn pressure_at(
+    points: &[[f64; 3]],
+    re: f64,
+    fluid: (&[[f64; 3]], &[f64], &[Kind]),
+    rho_g: &[f64; 3],
+) -> Vec<f64> {
+    if points.is_empty() {
+        return Vec::new();
     }
+    let bins = Bins::around(points.iter(), re, fluid);
+    points
+        .par_iter()
+        .map(|x| shepard(x, re, &bins, fluid, rho_g))
+        .collect()
+}
+
+/// The box of the points `points` widened by `re`.
+fn reach_box<'a>(points: impl Iterator<Item = &'a [f64; 3]>, re: f64) -> ([f64; 3], [f64; 3]) {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for x in points {
+        for a in 0..3 {
+            lo[a] = lo[a].min(x[a] - re);
+            hi[a] = hi[a].max(x[a] + re);
+        }
+    }
+    (lo, hi)
 }
 
 /// The fluid particles near the faces, binned in cubes of the kernel
@@ -279,7 +293,23 @@ struct Bins {
 }
 
 impl Bins {
-    fn new(near: &[usize], s: &FluidState, lo: [f64; 3], hi: [f64; 3], re: f64) -> Self {
+    /// The fluid particles within `re` of the box of `points`.
+    fn around<'a>(
+        points: impl Iterator<Item = &'a [f64; 3]>,
+        re: f64,
+        (pos, _, kind): (&[[f64; 3]], &[f64], &[Kind]),
+    ) -> Self {
+        let (lo, hi) = reach_box(points, re);
+        let near: Vec<usize> = (0..pos.len())
+            .into_par_iter()
+            .filter(|&i| {
+                kind[i] == Kind::Fluid && (0..3).all(|a| pos[i][a] >= lo[a] && pos[i][a] <= hi[a])
+            })
+            .collect();
+        Self::new(&near, pos, lo, hi, re)
+    }
+
+    fn new(near: &[usize], pos: &[[f64; 3]], lo: [f64; 3], hi: [f64; 3], re: f64) -> Self {
         let inv = 1.0 / re;
         let dims: [usize; 3] = std::array::from_fn(|a| {
             (((hi[a] - lo[a]) * inv).ceil().max(1.0) as usize).min(1 << 10)
@@ -291,7 +321,7 @@ impl Bins {
             start: vec![0; dims[0] * dims[1] * dims[2] + 1],
             items: vec![0; near.len()],
         };
-        let cells: Vec<usize> = near.iter().map(|&i| b.cell(&b.coords(&s.pos[i]))).collect();
+        let cells: Vec<usize> = near.iter().map(|&i| b.cell(&b.coords(&pos[i]))).collect();
         for &c in &cells {
             b.start[c + 1] += 1;
         }
@@ -334,11 +364,17 @@ impl Bins {
 
 /// The Shepard mean of the pressures of the fluid particles around `x`,
 /// carried to `x` hydrostatically (`rho_g` = ρ g).
-fn shepard(x: &[f64; 3], re: f64, bins: &Bins, s: &FluidState, rho_g: &[f64; 3]) -> f64 {
+fn shepard(
+    x: &[f64; 3],
+    re: f64,
+    bins: &Bins,
+    (pos, pressure, _): (&[[f64; 3]], &[f64], &[Kind]),
+    rho_g: &[f64; 3],
+) -> f64 {
     let mut mean = KernelMean::default();
     bins.for_each_around(x, |j| {
-        let xj = &s.pos[j];
-        mean.add(x, re, xj, carried(s.pressure[j], xj, x, rho_g))
+        let xj = &pos[j];
+        mean.add(x, re, xj, carried(pressure[j], xj, x, rho_g))
     });
     mean.value()
 }

@@ -196,10 +196,21 @@ impl Fluid {
         }
     }
 
-    /// Interface points (patch wall particles) at the current state, by interface index.
+    /// Interface points at the current state, by interface index: the
+    /// patch wall particles, or with polygon walls the patches' centres on
+    /// the face at their displacement.
     pub fn interface_points(&mut self) -> Vec<[f64; 3]> {
-        let mut out = vec![[0.0; 3]; self.params.n_interface];
         let s = &self.state;
+        if self.params.polygons.is_some() {
+            return self
+                .params
+                .interface_rest
+                .iter()
+                .zip(&s.patch_disp)
+                .map(|(x, d)| [x[0] + d[0], x[1] + d[1], x[2] + d[2]])
+                .collect();
+        }
+        let mut out = vec![[0.0; 3]; self.params.n_interface];
         for i in 0..s.pos.len() {
             if s.kind[i] == Kind::Wall && s.patch[i] != NONE {
                 out[s.patch[i] as usize] = s.pos[i];
@@ -210,8 +221,16 @@ impl Fluid {
 
     /// Pressure of each interface particle, Pa: at the end of the pending
     /// step if there is one (the same values its completion will keep).
+    /// With polygon walls, each patch's pressure of the last step (0 before
+    /// one).
     pub fn interface_pressure(&self) -> Vec<f64> {
         let mut out = vec![0.0; self.params.n_interface];
+        if self.params.polygons.is_some() {
+            if self.scratch.face_pressure.len() == out.len() {
+                out.copy_from_slice(&self.scratch.face_pressure);
+            }
+            return out;
+        }
         let s = &self.state;
         let pres = if self.scratch.pending.is_some() {
             &self.scratch.p_new
@@ -246,9 +265,20 @@ impl Fluid {
         patch_end: Option<PatchFields<'_>>,
     ) -> Result<StepStats, FluidError> {
         self.finish_pending()?;
+        self.move_face(patch_end)?;
         let mut st = self.parts().stages(dt, patch_end, false)?;
         st.time_correct += self.finish_pending()?;
         Ok(st)
+    }
+
+    /// Put a flexible polygon wall where the step's patch fields (or the
+    /// state's, without any) have it.
+    fn move_face(&mut self, patch_end: Option<PatchFields<'_>>) -> Result<(), FluidError> {
+        let Some(w) = self.params.polygons.as_mut().filter(|w| w.is_flexible()) else {
+            return Ok(());
+        };
+        let (d, v) = patch_end.unwrap_or((&self.state.patch_disp, &self.state.patch_vel));
+        w.move_face(d, v).map_err(FluidError::State)
     }
 
     /// [`Fluid::step`] left pending after its pressures (see
@@ -259,6 +289,7 @@ impl Fluid {
         patch_end: Option<PatchFields<'_>>,
     ) -> Result<StepStats, FluidError> {
         self.finish_pending()?;
+        self.move_face(patch_end)?;
         self.parts().stages(dt, patch_end, false)
     }
 

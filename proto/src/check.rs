@@ -152,6 +152,7 @@ pub fn configure_reply(reply: &ConfigureReply) -> Result<(), ParticipantError> {
             non_finite(m.areas[i])
         )));
     }
+    elements(m)?;
     if reply.dt_max.is_nan() {
         return Err(ParticipantError::numerical(
             "ConfigureReply.dt_max is NaN, expected a positive step in s (or inf)",
@@ -162,6 +163,32 @@ pub fn configure_reply(reply: &ConfigureReply) -> Result<(), ParticipantError> {
             "ConfigureReply.dt_max is {}, expected a positive step in s (or inf)",
             reply.dt_max
         )));
+    }
+    Ok(())
+}
+
+/// Each element of the mesh has 2 or 4 distinct nodes, all of the mesh.
+fn elements(m: &crate::InterfaceMesh) -> Result<(), ParticipantError> {
+    let n = m.points.len();
+    for (e, nodes) in m.elements.iter().enumerate() {
+        if nodes.len() != 2 && nodes.len() != 4 {
+            return Err(ParticipantError::protocol(format!(
+                "ConfigureReply.mesh.elements[{e}] has {} nodes: an element is a segment \
+                 (2 nodes) or a quadrilateral (4)",
+                nodes.len()
+            )));
+        }
+        if let Some(k) = nodes.iter().position(|&i| i as usize >= n) {
+            return Err(ParticipantError::protocol(format!(
+                "ConfigureReply.mesh.elements[{e}][{k}] is node {}, but the mesh has {n} points",
+                nodes[k]
+            )));
+        }
+        if (1..nodes.len()).any(|k| nodes[..k].contains(&nodes[k])) {
+            return Err(ParticipantError::protocol(format!(
+                "ConfigureReply.mesh.elements[{e}] repeats a node: {nodes:?}"
+            )));
+        }
     }
     Ok(())
 }
@@ -239,6 +266,7 @@ mod tests {
                 normals: vec![[1.0, 0.0, 0.0]; 2],
                 areas: vec![0.5; 2],
                 parts: Vec::new(),
+                ..Default::default()
             },
             probes: vec![],
             dt_max: f64::INFINITY,
@@ -261,6 +289,19 @@ mod tests {
             "{}",
             e.message
         );
+        let mut r = good.clone();
+        r.mesh.elements = vec![vec![0, 1], vec![0, 2]];
+        let e = configure_reply(&r).unwrap_err();
+        assert!(
+            e.message
+                .contains("elements[1][1] is node 2, but the mesh has 2 points"),
+            "{}",
+            e.message
+        );
+        r.mesh.elements = vec![vec![0, 1, 1]];
+        assert!(configure_reply(&r).unwrap_err().message.contains("3 nodes"));
+        r.mesh.elements = vec![vec![1, 1]];
+        assert!(configure_reply(&r).unwrap_err().message.contains("repeats"));
         let mut r = good;
         r.dt_max = f64::NAN;
         assert!(configure_reply(&r).unwrap_err().message.contains("dt_max"));

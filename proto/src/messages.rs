@@ -174,6 +174,18 @@ pub struct InterfaceMesh {
     /// means every point is in part 0.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub parts: Vec<u32>,
+    /// Optional, a structure's surface elements over `points`: each the
+    /// indices of its 2 nodes (a segment, 2D) or 4 nodes (a quadrilateral
+    /// in order round it, 3D). With them the coupler can map by the
+    /// elements' shape functions (`coupling.mapping`). Absent: points only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub elements: Vec<Vec<u32>>,
+    /// Optional, a fluid's: the points sample a wall surface (polygon
+    /// walls: each point a patch of the wall's face, its pressure the
+    /// fluid's on that patch) rather than being wall particles. Absent:
+    /// false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub surface: bool,
 }
 
 impl InterfaceMesh {

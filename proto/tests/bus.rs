@@ -71,6 +71,7 @@ impl Participant for Toy {
                 normals: vec![[0.0, 0.0, 1.0]; n],
                 areas: vec![0.5; n],
                 parts: Vec::new(),
+                ..Default::default()
             },
             probes: vec!["x0".into()],
             dt_max: f64::INFINITY,

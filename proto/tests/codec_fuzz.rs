@@ -287,6 +287,7 @@ proptest! {
                     normals: vec![[0.0, 0.0, 1.0]; 3],
                     areas: vec![0.5; 3],
                     parts: Vec::new(),
+..Default::default()
                 },
                 probes: vec!["p".into()],
                 dt_max: f64::INFINITY,
@@ -445,6 +446,7 @@ fn mesh() -> proto::InterfaceMesh {
         normals: vec![[0.0, 0.0, 1.0]; N],
         areas: vec![0.25; N],
         parts: Vec::new(),
+        ..Default::default()
     }
 }
 

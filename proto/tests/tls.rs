@@ -135,6 +135,7 @@ impl Participant for Counting {
                 normals: vec![[0.0, 0.0, 1.0]],
                 areas: vec![1.0],
                 parts: Vec::new(),
+                ..Default::default()
             },
             probes: Vec::new(),
             dt_max: f64::INFINITY,

@@ -928,6 +928,16 @@ impl Model {
         Some((fwd, inv))
     }
 
+    /// The surface elements the fluid sees, as node indices: a plate's
+    /// quadrilaterals (4 nodes round each), a beam's segments (2 nodes).
+    pub fn surface_elements(&self) -> Vec<Vec<usize>> {
+        let n = match self.kind {
+            StructureKind::Plate => 4,
+            StructureKind::Beam => 2,
+        };
+        self.elements.iter().map(|e| e[..n].to_vec()).collect()
+    }
+
     /// Element quads (plate) as node indices; empty for a beam.
     pub fn quads(&self) -> Vec<[usize; 4]> {
         match self.kind {

@@ -193,6 +193,8 @@ impl Participant for StructureParticipant {
             normals: s.normals(),
             areas: s.tributary_areas(),
             parts: s.parts(),
+            elements: s.surface_elements(),
+            surface: false,
         };
         // The scene's structure step (shared by every structure): Newmark
         // with β = 1/4, γ = 1/2 is unconditionally stable, but the step

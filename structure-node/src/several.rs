@@ -480,6 +480,21 @@ impl Structures {
             .collect()
     }
 
+    /// The surface elements of all structures (quadrilaterals of plates,
+    /// segments of beams), as indices into [`Structures::nodes`].
+    pub fn surface_elements(&self) -> Vec<Vec<u32>> {
+        let mut out = Vec::new();
+        for (s, &o) in self.solvers.iter().zip(&self.offsets) {
+            out.extend(
+                s.model
+                    .surface_elements()
+                    .iter()
+                    .map(|e| e.iter().map(|&i| (i + o) as u32).collect()),
+            );
+        }
+        out
+    }
+
     /// Element quads of all structures, as indices into [`Structures::nodes`].
     pub fn quads(&self) -> Vec<[usize; 4]> {
         let mut out = Vec::new();

@@ -1,6 +1,7 @@
 //! `coupler bench coupling`: run time against accuracy of the coupling
-//! schemes on one elastic scene, and the cost of the bus (the same run over
-//! Zenoh and in one process).
+//! schemes on one elastic scene, the cost of the bus (the same run over
+//! Zenoh and in one process), and the two mappings of a polygon wall (its
+//! elements' shape functions and KFBI).
 //!
 //! Every configuration is a real `coupler run` of this executable in a
 //! subprocess; the figures come from its `summary.json` and `probes.csv`.
@@ -138,6 +139,19 @@ pub fn coupling_cases() -> Vec<Case> {
         sets: imp("iqn-ils", "1e-4"),
         in_process: false,
     });
+    // The mappings on the polygon walls' face: its element shape functions
+    // and KFBI on the same patches (against the particle walls' KFBI of
+    // the rows above).
+    for (mapping, name) in [("shape_functions", "shape functions"), ("kfbi", "KFBI")] {
+        let mut sets = imp("iqn-ils", "1e-4");
+        sets.push("fluid.walls=\"polygons\"".into());
+        sets.push(format!("coupling.mapping=\"{mapping}\""));
+        v.push(Case {
+            label: format!("implicit IQN-ILS, tol 1e-4, polygon walls, {name}"),
+            sets,
+            in_process: true,
+        });
+    }
     v
 }
 

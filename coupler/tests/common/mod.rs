@@ -2,7 +2,7 @@
 //! process with the fluid and structure libraries, its probe rows as
 //! `coupler stats` reads them from probes.csv.
 
-use coupler::config::{CouplingConfig, SchemeKind};
+use coupler::config::{CouplingConfig, MappingKind, SchemeKind};
 use coupler::run::{run, Quiet, RunOptions};
 use coupler::scheme::Coupling;
 use fluid_node::participant::FluidParticipant;
@@ -43,12 +43,24 @@ pub fn cantilever(y: f64, eta: f64) -> f64 {
 
 /// Run the scene at `path` to `end_time` with `scheme` and the overrides
 /// `sets` (no VTK), probes every 0.01 s; the rows with a `t` column.
+#[allow(dead_code)]
 pub fn resting_rows(path: &Path, scheme: SchemeKind, sets: &[String], end_time: f64) -> Csv {
+    resting_rows_mapped(path, (scheme, MappingKind::Auto), sets, end_time)
+}
+
+/// [`resting_rows`] with the mapping `mapping`.
+pub fn resting_rows_mapped(
+    path: &Path,
+    (scheme, mapping): (SchemeKind, MappingKind),
+    sets: &[String],
+    end_time: f64,
+) -> Csv {
     let mut sets = sets.to_vec();
     sets.extend([format!("run.end_time={end_time}"), "run.vtk=false".into()]);
     let doc = SceneDoc::load(path, &sets).expect("the scene loads");
     let cfg = CouplingConfig {
         scheme,
+        mapping,
         ..CouplingConfig::default()
     };
     let mut c = Coupling::new(

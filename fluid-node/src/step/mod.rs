@@ -316,6 +316,26 @@ fn wall_sums(p: &Params, s: &FluidState, dt: f64, sc: &mut Scratch) {
         .collect_into_vec(&mut sc.wall);
 }
 
+/// A flexible polygon wall's patch pressures: the fluid's pressure of
+/// this step's PPE at each patch (the face at its displacement), read as a
+/// sensor reads it ([`crate::sensors::pressure_at`]) from the particles at
+/// r*, where the PPE solved for them. The same for a pending and a
+/// completed step.
+fn face_pressures(p: &Params, s: &FluidState, sc: &mut Scratch) {
+    if !p.polygons.as_ref().is_some_and(|w| w.is_flexible()) {
+        return;
+    }
+    let points: Vec<[f64; 3]> = p
+        .interface_rest
+        .iter()
+        .zip(&s.patch_disp)
+        .map(|(x, d)| [x[0] + d[0], x[1] + d[1], x[2] + d[2]])
+        .collect();
+    let rho_g = p.g.map(|g| p.rho * g);
+    let fluid = (&sc.pstar[..], &sc.p_new[..], &s.kind[..]);
+    sc.face_pressure = crate::sensors::pressure_at(&points, p.rn.re, fluid, &rho_g);
+}
+
 impl Step<'_> {
     /// Stage 4a: number the PPE rows and assemble eq. 6 ([`pressure_poisson`]):
     /// in a repeat whose row classes did not change, only the rows next to
@@ -448,6 +468,7 @@ impl Step<'_> {
                 what: "pressure",
             });
         }
+        face_pressures(p, s, sc);
         if sc.reuse.repeat_from.is_some() {
             let rows = (&sc.row_of[..], &sc.x[..]);
             sc.reuse

@@ -47,6 +47,9 @@ pub(crate) struct Scratch {
     pub pending: Option<Pending>,
     /// Sensor rows sampled and not yet taken (`t, values…`).
     pub sensor_rows: Vec<f64>,
+    /// A flexible polygon wall's patch pressures of the last step's PPE
+    /// (empty before a step and with particle walls).
+    pub face_pressure: Vec<f64>,
 }
 
 /// What the correction of a pending step needs besides the scratch.

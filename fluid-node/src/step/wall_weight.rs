@@ -71,11 +71,12 @@ impl Virtual {
     /// part ρ/Δt (V*·n)(o·n), the hydrostatic part along the wall, and at
     /// least −P_i with `clamp` (the dry wall above the water is at the
     /// air's P = 0, not pulling the water up).
+    /// `vw` is the wall's velocity along `n` there (0 on a rigid wall).
     #[inline(always)]
-    fn offset(&self, o: &[f64; 3], n: &[f64; 3]) -> f64 {
+    fn offset(&self, o: &[f64; 3], n: &[f64; 3], vw: f64) -> f64 {
         let on = dot3(o, n);
         let t = [o[0] - on * n[0], o[1] - on * n[1], o[2] - on * n[2]];
-        let d = self.rho_dt * dot3(&self.vstar, n) * on + dot3(&self.rho_g, &t);
+        let d = self.rho_dt * (dot3(&self.vstar, n) - vw) * on + dot3(&self.rho_g, &t);
         if self.clamp {
             d.max(-self.p_i)
         } else {
@@ -100,16 +101,98 @@ pub struct Polygons {
     dim: usize,
     origin: [f64; 3],
     cells: Cells,
+    /// The tank's flexible face, if the scene has one.
+    flex: Option<Flexible>,
 }
 
-/// The lattice cells over the solid: share and wall normal, x fastest.
+/// The lattice cells over the solid: share, wall normal and the wall's
+/// velocity along it (0 but on the flexible face), x fastest.
 #[derive(Clone, Debug, Default, PartialEq)]
 struct Cells {
     first: [i64; 3],
     dims: [usize; 3],
     share: Vec<f64>,
     normal: Vec<[f64; 3]>,
+    vn: Vec<f64>,
 }
+
+/// The flexible face: a plane of the tank whose patches (one per lattice
+/// cell across it, the interface points) move along its normal. Each
+/// patch's column of cells (the one in front of the face and those behind
+/// it) follows its displacement: share clamp(½ + (s₀ − δ)/l0, 0, 1) with
+/// s₀ the rest depth and δ the patch's outward displacement (exact while
+/// |δ| ≤ l0: only the two cells next to the face change), and their
+/// virtual points carry the wall's velocity into eq. 6's Neumann
+/// condition.
+#[derive(Clone, Debug, Default, PartialEq)]
+struct Flexible {
+    /// Unit normal into the fluid, along the face's axis `axis`.
+    normal: [f64; 3],
+    axis: usize,
+    /// The face's rest position along its axis.
+    face: f64,
+    /// The patches' grid across the face: its axes, the first centre and
+    /// the cell counts, and each grid cell's interface index (NONE: none).
+    across: [usize; 2],
+    n_across: usize,
+    first: [f64; 2],
+    dims: [usize; 2],
+    iface: Vec<u32>,
+    /// The columns' table cells: (table index, interface index, depths).
+    band: Vec<(usize, u32, Depth)>,
+    /// Each patch's outward displacement and its wall's velocity into the
+    /// fluid, m and m/s.
+    out: Vec<f64>,
+    speed: Vec<f64>,
+}
+
+/// A column cell's rest depth below the flexible face, and below the
+/// nearest other surface if that is nearer (∞ otherwise): its depth with
+/// the face moved out by δ is min(face − δ, other).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Depth {
+    face: f64,
+    other: f64,
+}
+
+impl Flexible {
+    /// The patches' value `v` at `x` across the face, bilinear between the
+    /// patches' centres (0 beyond the patch, and off the band).
+    fn at(&self, v: &[f64], x: &[f64; 3], l0: f64) -> f64 {
+        if (x[self.axis] - self.face).abs() >= l0 {
+            return 0.0;
+        }
+        let mut base = [0i64; 2];
+        let mut frac = [0.0; 2];
+        for k in 0..self.n_across {
+            let u = (x[self.across[k]] - self.first[k]) / l0;
+            if u < -1.0 || u > self.dims[k] as f64 {
+                return 0.0;
+            }
+            base[k] = u.floor() as i64;
+            frac[k] = u - base[k] as f64;
+        }
+        let value = |i: i64, j: i64| -> f64 {
+            if i < 0 || j < 0 || i >= self.dims[0] as i64 || j >= self.dims[1] as i64 {
+                return 0.0;
+            }
+            match self.iface[i as usize + self.dims[0] * j as usize] {
+                NONE => 0.0,
+                k => v[k as usize],
+            }
+        };
+        let (i, j) = (base[0], base[1]);
+        if self.n_across == 1 {
+            return (1.0 - frac[0]) * value(i, 0) + frac[0] * value(i + 1, 0);
+        }
+        (1.0 - frac[0]) * (1.0 - frac[1]) * value(i, j)
+            + frac[0] * (1.0 - frac[1]) * value(i + 1, j)
+            + frac[0] * frac[1] * value(i + 1, j + 1)
+            + (1.0 - frac[0]) * frac[1] * value(i, j + 1)
+    }
+}
+
+const NONE: u32 = u32::MAX;
 
 impl Polygons {
     /// The walls `surface` for spacing `l0`, radii `re_n`, `re_l`, gravity `g`.
@@ -126,9 +209,165 @@ impl Polygons {
             dim,
             origin,
             cells: Cells::default(),
+            flex: None,
         };
         w.cells = w.tabulate();
         w
+    }
+
+    /// These walls with the tank's flexible face: its patches' rest
+    /// centres `rest` (interface order, on the face) and its normal into
+    /// the fluid.
+    pub fn with_flexible_face(mut self, rest: &[[f64; 3]], normal: [f64; 3]) -> Self {
+        let Some(first) = rest.first() else {
+            return self;
+        };
+        let axis = (0..3).find(|&a| normal[a] != 0.0).unwrap_or(0);
+        let mut f = Flexible {
+            normal,
+            axis,
+            face: first[axis],
+            out: vec![0.0; rest.len()],
+            speed: vec![0.0; rest.len()],
+            dims: [1, 1],
+            ..Default::default()
+        };
+        for b in (0..self.dim).filter(|&b| b != axis) {
+            f.across[f.n_across] = b;
+            f.n_across += 1;
+        }
+        let l0 = self.l0;
+        for k in 0..f.n_across {
+            let (lo, hi) = rest
+                .iter()
+                .map(|x| x[f.across[k]])
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                    (a.min(v), b.max(v))
+                });
+            f.first[k] = lo;
+            f.dims[k] = ((hi - lo) / l0).round() as usize + 1;
+        }
+        f.iface = vec![NONE; f.dims[0] * f.dims[1]];
+        for (k, x) in rest.iter().enumerate() {
+            let g: [usize; 2] = std::array::from_fn(|m| {
+                if m < f.n_across {
+                    ((x[f.across[m]] - f.first[m]) / l0).round() as usize
+                } else {
+                    0
+                }
+            });
+            f.iface[g[0] + f.dims[0] * g[1]] = k as u32;
+            // The patch's column of cells: the one in front of the face,
+            // then every one behind it in the table.
+            let out_dir = -normal[axis];
+            for m in -1.. {
+                let mut y = *x;
+                y[axis] += out_dir * (m as f64 + 0.5) * l0;
+                let Some(idx) = self.table_index(&y) else {
+                    break;
+                };
+                if self.cells.share[idx] <= 0.0 {
+                    self.cells.normal[idx] = normal;
+                }
+                // The depth below the face, and that below any other
+                // surface nearer than the face (the shell's back).
+                let (s0, below) = (self.surface.depth(&y), (m as f64 + 0.5) * l0);
+                let depth = if s0 < below - 1e-9 * l0 {
+                    Depth {
+                        face: below,
+                        other: s0,
+                    }
+                } else {
+                    Depth {
+                        face: s0,
+                        other: f64::INFINITY,
+                    }
+                };
+                f.band.push((idx, k as u32, depth));
+            }
+        }
+        self.flex = Some(f);
+        self
+    }
+
+    /// The table index of the cell whose centre is `y`, if in the table.
+    fn table_index(&self, y: &[f64; 3]) -> Option<usize> {
+        let c = &self.cells;
+        let mut t = [0usize; 3];
+        for a in 0..self.dim {
+            let m = ((y[a] - self.origin[a]) / self.l0 - 0.5).round() as i64 - c.first[a];
+            if m < 0 || m >= c.dims[a] as i64 {
+                return None;
+            }
+            t[a] = m as usize;
+        }
+        Some(t[0] + c.dims[0] * (t[1] + c.dims[1] * t[2]))
+    }
+
+    /// Does this scene have a flexible face?
+    pub fn is_flexible(&self) -> bool {
+        self.flex.is_some()
+    }
+
+    /// Move the flexible face to the patches' displacements `disp` and
+    /// velocities `vel` (interface order): the band's shares, and the
+    /// wall's velocity its virtual points carry. An error names a patch
+    /// that moved by more than a spacing along the normal (the band would
+    /// no longer hold the wall) or fields of the wrong length.
+    pub fn move_face(&mut self, disp: &[[f64; 3]], vel: &[[f64; 3]]) -> Result<(), String> {
+        let l0 = self.l0;
+        let Some(f) = self.flex.as_mut() else {
+            return Ok(());
+        };
+        if disp.len() != f.out.len() || vel.len() != f.out.len() {
+            return Err(format!(
+                "the flexible face has {} patches, the fields {} / {}",
+                f.out.len(),
+                disp.len(),
+                vel.len()
+            ));
+        }
+        for (k, (d, v)) in disp.iter().zip(vel).enumerate() {
+            let out = -dot3(d, &f.normal);
+            if out.is_nan() || out.abs() > l0 {
+                return Err(format!(
+                    "the flexible wall's patch {k} moved {out:.4e} m along its normal, more than \
+                     the particle spacing {l0} m that polygon walls follow (use fluid.walls = \
+                     \"particles\" for larger deflections)"
+                ));
+            }
+            f.out[k] = out;
+            f.speed[k] = dot3(v, &f.normal);
+        }
+        let c = &mut self.cells;
+        for &(idx, k, depth) in &f.band {
+            let k = k as usize;
+            let s = (depth.face - f.out[k]).min(depth.other);
+            let share = (0.5 + s / l0).clamp(0.0, 1.0);
+            // A cell the face just left is empty, not 1e-16 full.
+            c.share[idx] = if share < 1e-12 { 0.0 } else { share };
+            c.vn[idx] = dot3(&vel[k], &c.normal[idx]);
+        }
+        Ok(())
+    }
+
+    /// The signed depth at `x`, the flexible face at its displacement.
+    #[inline(always)]
+    pub(crate) fn depth(&self, x: &[f64; 3]) -> f64 {
+        let s = self.surface.depth(x);
+        match &self.flex {
+            Some(f) => s - f.at(&f.out, x, self.l0),
+            None => s,
+        }
+    }
+
+    /// The wall's velocity into the fluid at `x` (0 off the flexible face).
+    #[inline(always)]
+    pub(crate) fn wall_speed(&self, x: &[f64; 3]) -> f64 {
+        match &self.flex {
+            Some(f) => f.at(&f.speed, x, self.l0),
+            None => 0.0,
+        }
     }
 
     /// The share and normal of every lattice cell over the solid's
@@ -149,6 +388,7 @@ impl Polygons {
         let total = c.dims[0] * c.dims[1] * c.dims[2];
         c.share = vec![0.0; total];
         c.normal = vec![[0.0; 3]; total];
+        c.vn = vec![0.0; total];
         let h = 1e-3 * self.l0;
         for k in 0..c.dims[2] {
             for j in 0..c.dims[1] {
@@ -183,14 +423,14 @@ impl Polygons {
     /// Is a particle at `x` in reach of the walls?
     #[inline(always)]
     pub(crate) fn near(&self, x: &[f64; 3]) -> bool {
-        self.surface.depth(x) > -self.far
+        self.depth(x) > -self.far
     }
 
     /// Each counted virtual point around `x` (a lattice cell within the
-    /// larger radius with a solid share): `visit(o, |o|², f, n)`, n the
-    /// wall's normal at the cell.
+    /// larger radius with a solid share): `visit(o, |o|², f, n, vn)`, n the
+    /// wall's normal at the cell and vn the wall's velocity along it.
     #[inline(always)]
-    fn each_point(&self, x: &[f64; 3], mut visit: impl FnMut([f64; 3], f64, f64, &[f64; 3])) {
+    fn each_point(&self, x: &[f64; 3], mut visit: impl FnMut([f64; 3], f64, f64, &[f64; 3], f64)) {
         if !self.near(x) {
             return;
         }
@@ -219,7 +459,7 @@ impl Polygons {
                     let o = [y[0] - x[0], y[1] - x[1], y[2] - x[2]];
                     let r2 = dot3(&o, &o);
                     if r2 < reach2 && r2 > 1e-12 * self.l0 * self.l0 {
-                        visit(o, r2, f, &c.normal[row + i]);
+                        visit(o, r2, f, &c.normal[row + i], c.vn[row + i]);
                     }
                 }
             }
@@ -229,7 +469,7 @@ impl Polygons {
     /// All sums of a particle at `x` whose virtual pressures are `virt`'s.
     pub(crate) fn sums(&self, x: &[f64; 3], virt: &Virtual) -> WallSums {
         let mut s = WallSums::default();
-        self.each_point(x, |o, r2, f, n| {
+        self.each_point(x, |o, r2, f, n, vn| {
             if r2 < self.rn.1 {
                 let (w, r) = w2(r2, self.rn.0, self.rn.1);
                 let fw = f * w;
@@ -244,7 +484,7 @@ impl Polygons {
             if r2 < self.rl.1 {
                 let fw = f * w2(r2, self.rl.0, self.rl.1).0;
                 s.z_l += fw;
-                s.known += fw * virt.offset(&o, n);
+                s.known += fw * virt.offset(&o, n, vn);
             }
         });
         s
@@ -254,11 +494,11 @@ impl Polygons {
     /// d/n0): Σ f W_n (P(y) − P̂_i) o/|o|², `k` = P_i − P̂_i.
     pub(crate) fn gradient_sum(&self, x: &[f64; 3], k: f64, virt: &Virtual) -> [f64; 3] {
         let mut out = [0.0; 3];
-        self.each_point(x, |o, r2, f, n| {
+        self.each_point(x, |o, r2, f, n, vn| {
             if r2 >= self.rn.1 {
                 return;
             }
-            let c = f * w2(r2, self.rn.0, self.rn.1).0 * (k + virt.offset(&o, n)) / r2;
+            let c = f * w2(r2, self.rn.0, self.rn.1).0 * (k + virt.offset(&o, n, vn)) / r2;
             for a in 0..3 {
                 out[a] += c * o[a];
             }
@@ -277,7 +517,7 @@ impl Polygons {
         dv: &mut [f64; 3],
         hit: &mut bool,
     ) {
-        self.each_point(x, |o, r2, f, _| {
+        self.each_point(x, |o, r2, f, _, _| {
             if r2 < rd * rd {
                 let r = r2.sqrt();
                 let c = -k * f * (rd - r) / (dt * r);
@@ -292,7 +532,7 @@ impl Polygons {
     /// Z_l alone (the viscous term at rⁿ).
     pub(crate) fn laplacian_weight(&self, x: &[f64; 3]) -> f64 {
         let mut z = 0.0;
-        self.each_point(x, |_, r2, f, _| {
+        self.each_point(x, |_, r2, f, _, _| {
             if r2 < self.rl.1 {
                 z += f * w2(r2, self.rl.0, self.rl.1).0;
             }
@@ -405,6 +645,122 @@ mod tests {
                 assert!(d.abs() < 2e-3 * n0, "jump {d} at {x:?}");
             }
             prev = Some(z);
+        }
+    }
+
+    /// The x_max face of [`walls`] made flexible: its patches' centres on
+    /// the face (one per lattice cell across it) and its normal.
+    fn flexible(dim: usize) -> Polygons {
+        let l0 = 0.01;
+        let w = walls(dim);
+        let mut rest = Vec::new();
+        let nz = if dim == 3 { 20 } else { 1 };
+        for k in 0..nz {
+            for j in 0..20 {
+                let mut x = [0.2, (j as f64 + 0.5) * l0, 0.0];
+                if dim == 3 {
+                    x[2] = (k as f64 + 0.5) * l0;
+                }
+                rest.push(x);
+            }
+        }
+        w.with_flexible_face(&rest, [-1.0, 0.0, 0.0])
+    }
+
+    /// At rest the flexible face is the rigid one, sum for sum. Moved out
+    /// by a spacing it is the rigid face a cell farther: a particle a
+    /// spacing farther out sees the same sums (the lattice is periodic),
+    /// and it moves continuously in between. Beyond a spacing the move is
+    /// refused, naming the patch.
+    #[test]
+    fn a_flexible_face_moves_its_cells_shares() {
+        for dim in [2, 3] {
+            let l0 = 0.01;
+            let rigid = walls(dim);
+            let mut w = flexible(dim);
+            let n = w.flex.as_ref().map_or(0, |f| f.out.len());
+            let mid = if dim == 3 {
+                [0.1 + 0.5 * l0; 2]
+            } else {
+                [0.1 + 0.5 * l0, 0.0]
+            };
+            let at = |x0: f64| [x0, mid[0], mid[1]];
+            let x = at(0.2 - 0.5 * l0);
+            w.move_face(&vec![[0.0; 3]; n], &vec![[0.0; 3]; n])
+                .expect("moved");
+            assert_eq!(w.sums(&x, &rest()), rigid.sums(&x, &rest()));
+            w.move_face(&vec![[l0, 0.0, 0.0]; n], &vec![[0.0; 3]; n])
+                .expect("moved");
+            let (a, b) = (
+                w.sums(&at(0.2 + 0.5 * l0), &rest()),
+                rigid.sums(&x, &rest()),
+            );
+            assert!(
+                (a.z - b.z).abs() < 1e-12 * b.z,
+                "dim {dim}: {} vs {}",
+                a.z,
+                b.z
+            );
+            assert!((a.known - b.known).abs() < 1e-9 * b.known.abs().max(1.0));
+            let mut prev = rigid.sums(&x, &rest()).z;
+            for k in 1..=100 {
+                let d = k as f64 * 0.01 * l0;
+                w.move_face(&vec![[d, 0.0, 0.0]; n], &vec![[0.0; 3]; n])
+                    .expect("moved");
+                let z = w.sums(&x, &rest()).z;
+                assert!(
+                    z < prev && prev - z < 0.01 * b.z,
+                    "dim {dim} at {d}: {z} after {prev}"
+                );
+                prev = z;
+            }
+            let e = w
+                .move_face(&vec![[1.5 * l0, 0.0, 0.0]; n], &vec![[0.0; 3]; n])
+                .unwrap_err();
+            assert!(e.contains("patch 0 moved 1.5000e-2 m"), "{e}");
+        }
+    }
+
+    /// The flexible face's virtual points carry its velocity: a particle
+    /// moving with the wall sees the same Neumann pressures as one at rest
+    /// next to a rigid wall.
+    #[test]
+    fn the_flexible_face_carries_its_velocity_into_the_neumann_condition() {
+        for dim in [2, 3] {
+            let l0 = 0.01;
+            let rigid = walls(dim);
+            let mut w = flexible(dim);
+            let n = w.flex.as_ref().map_or(0, |f| f.out.len());
+            let u = 0.3;
+            w.move_face(&vec![[0.0; 3]; n], &vec![[u, 0.0, 0.0]; n])
+                .expect("moved");
+            let mut x = [0.2 - 0.5 * l0, 0.1 + 0.5 * l0, 0.0];
+            if dim == 3 {
+                x[2] = 0.1 + 0.5 * l0;
+            }
+            let moving = Virtual {
+                vstar: [u, 0.0, 0.0],
+                ..rest()
+            };
+            let (a, b) = (w.sums(&x, &moving), rigid.sums(&x, &rest()));
+            assert!(
+                (a.known - b.known).abs() < 1e-9 * b.known.abs().max(1.0),
+                "{} vs {}",
+                a.known,
+                b.known
+            );
+            assert!(
+                (w.sums(&x, &rest()).known - b.known).abs() > 1.0,
+                "the wall's velocity changes the condition"
+            );
+            let (ga, gb) = (
+                w.gradient_sum(&x, 0.0, &moving),
+                rigid.gradient_sum(&x, 0.0, &rest()),
+            );
+            for c in 0..3 {
+                assert!((ga[c] - gb[c]).abs() < 1e-9 * gb[c].abs().max(1.0));
+            }
+            assert!((w.wall_speed(&x) + u).abs() < 1e-12);
         }
     }
 

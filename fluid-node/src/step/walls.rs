@@ -299,9 +299,10 @@ fn flexible_plane(
 
 /// The polygon walls' contact (with `stabilization.collision` on), in place
 /// of the wall particles' collision and planes: a fluid particle closer to
-/// a wall surface than the wall collision distance less the half spacing
-/// the wall particles sit behind their face, and moving into it, has its
-/// normal velocity reflected with the restitution (the position moved by
+/// a wall surface (the flexible face at its displacement) than the wall
+/// collision distance less the half spacing the wall particles sit behind
+/// their face, and moving into it (relative to the wall), has that normal
+/// velocity reflected with the restitution (the position moved by
 /// Δt ΔV, as a collision moves it); one inside the solid, less than a
 /// spacing deep, is put back on the surface.
 pub(crate) fn polygon_contact(
@@ -320,12 +321,12 @@ pub(crate) fn polygon_contact(
             if kind[i] != Kind::Fluid || spilled(x, p) {
                 return;
             }
-            let s = w.surface.depth(x);
+            let s = w.depth(x);
             if s <= -reach || s >= l0 {
                 return;
             }
             let n = w.surface.normal(x, 1e-3 * l0);
-            let vn = dot3(v, &n);
+            let vn = dot3(v, &n) - w.wall_speed(x);
             if vn < 0.0 {
                 for a in 0..3 {
                     let dv = -(1.0 + e) * vn * n[a];
@@ -333,7 +334,7 @@ pub(crate) fn polygon_contact(
                     x[a] += dt * dv;
                 }
             }
-            let s = w.surface.depth(x);
+            let s = w.depth(x);
             if s > 0.0 && s < l0 {
                 for a in 0..3 {
                     x[a] += s * n[a];
