@@ -33,10 +33,10 @@ pub struct Params {
     pub stabilization: StabilizationSpec,
     /// A step repeated from the bitwise-same state (an implicit coupling
     /// iterate) recomputes V*, r* and the surface stage only for the wall
-    /// patch's particles and the particles that list one; the others keep
+    /// patch's particles and the particles that list one (with a flexible
+    /// polygon wall, those whose wall sums see its face); the others keep
     /// the previous pass's values, which are the same bit for bit. On by
-    /// default (off only to check that claim), and off with a flexible
-    /// polygon wall.
+    /// default; off only to check that claim.
     pub incremental_repeats: bool,
     /// `fluid.reorder_interval`.
     pub reorder: u32,
@@ -83,10 +83,6 @@ impl Params {
             Polygons::new(surface, dim, l0, (rn.re, rl.re))
                 .with_flexible_face(&gen.iface_rest, face_normal(face))
         });
-        // A repeat recomputes only what the wall particles of the patch
-        // reach; a polygon wall's face reaches the particles' wall sums,
-        // which a repeat keeps, so its repeats are whole steps.
-        let incremental_repeats = !polygons.as_ref().is_some_and(Polygons::is_flexible);
         Params {
             dim,
             l0,
@@ -100,7 +96,7 @@ impl Params {
             ppe: f.ppe.clone(),
             surface: f.surface.clone(),
             stabilization: f.stabilization.clone(),
-            incremental_repeats,
+            incremental_repeats: true,
             reorder: f.reorder_interval,
             lo,
             hi,

@@ -203,7 +203,26 @@ impl WallSurface {
     /// The signed depth s(x) into the solid.
     #[inline]
     pub fn depth(&self, x: &[f64; 3]) -> f64 {
-        let shell = (-self.outer.sdf(x, self.dim)).min(self.inner.sdf(x, self.dim));
+        self.depth_of(x, &self.inner)
+    }
+
+    /// The signed depth at `x` with the inner face on axis `a` (the max
+    /// side if `max`) moved out of the water by `out` (m): the flexible
+    /// face where it has moved to.
+    pub fn depth_moved(&self, x: &[f64; 3], (a, max, out): (usize, bool, f64)) -> f64 {
+        let mut inner = self.inner;
+        if max {
+            inner.hi[a] += out;
+        } else {
+            inner.lo[a] -= out;
+        }
+        self.depth_of(x, &inner)
+    }
+
+    /// The signed depth with the inner box `inner`.
+    #[inline]
+    fn depth_of(&self, x: &[f64; 3], inner: &Aabb) -> f64 {
+        let shell = (-self.outer.sdf(x, self.dim)).min(inner.sdf(x, self.dim));
         let boxes = self
             .obstacles
             .iter()

@@ -1086,12 +1086,21 @@ fn load_state_drops_the_warm_starts() {
 /// coarse space, rebuilt where those rows reach), here over seven passes
 /// of one step with the wall moving in and out, and with two pairs of
 /// fluid particles that the collision before the PPE separates; also with
-/// identity rows for the surface (`compact_rows = false`) and with a
+/// identity rows for the surface (`compact_rows = false`), with a
 /// Laplacian radius other than the density's (kernel values recomputed in
-/// the assembly).
+/// the assembly), and with the face a polygon wall (the wall sums of the
+/// particles that see it recomputed).
 #[test]
 fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
     let run = |incremental: bool, collide_first: bool, sets: &[&str]| {
+        // The pairs at 14 m/s throw a particle through the floor of the
+        // polygon walls (whose contact is not the particle walls'
+        // collision): there the state is the dam's own.
+        let kick = if sets.iter().any(|s| s.contains("polygons")) {
+            0.0
+        } else {
+            7.0
+        };
         let mut f = fluid(FLEX, sets);
         f.params.incremental_repeats = incremental;
         f.params.stabilization.collision_before_ppe = collide_first;
@@ -1112,8 +1121,8 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         };
         for (xa, xb) in [(0.185, 0.195), (0.045, 0.055)] {
             let (i, j) = (nearest(&s, xa, 0.055), nearest(&s, xb, 0.055));
-            s.vel[i] = [7.0, 0.0, 0.0];
-            s.vel[j] = [-7.0, 0.0, 0.0];
+            s.vel[i][0] += kick;
+            s.vel[j][0] -= kick;
         }
         f.set_state(s).unwrap();
         let ck = f.state().clone();
@@ -1157,6 +1166,7 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         &[][..],
         &["fluid.ppe.compact_rows=false"][..],
         &["fluid.kernel.re_laplacian=2.6"][..],
+        &["fluid.walls=\"polygons\""][..],
     ] {
         let (a, b) = (
             run(true, true, sets).unwrap(),

@@ -248,6 +248,8 @@ impl Step<'_> {
         sc.wpair.resize_with(sc.nbrs.chunks.len(), Vec::new);
         if !pass.incremental {
             wall_sums(p, s, dt, sc);
+        } else {
+            face_wall_sums(p, s, dt, sc);
         }
         let wall = &sc.wall;
         let fields = (&s.kind[..], &sc.pstar[..], &sc.vstar[..]);
@@ -287,7 +289,7 @@ impl Step<'_> {
                 }
             });
         if p.incremental_repeats && pass.first && !pass.incremental {
-            sc.reuse.record_stage(p, s, &sc.nbrs, dt);
+            sc.reuse.record_stage(p, (s, &sc.pstar), &sc.nbrs, dt);
         }
         sc.reuse.stage_keep = p.incremental_repeats && pass.first;
         changed.load(std::sync::atomic::Ordering::Relaxed)
@@ -302,18 +304,39 @@ fn wall_sums(p: &Params, s: &FluidState, dt: f64, sc: &mut Scratch) {
     let Some(w) = &p.polygons else {
         return;
     };
-    let vstar = &sc.vstar;
-    let virt = |i: usize| Virtual {
+    let pstar = &sc.pstar;
+    (0..s.pos.len())
+        .into_par_iter()
+        .map(|i| w.sums(&pstar[i], &virtual_of(p, s, &sc.vstar, dt, i)))
+        .collect_into_vec(&mut sc.wall);
+}
+
+/// In a repeat, the sums of the particles that see a flexible polygon
+/// wall's face (the repeat's `stage_dirty`; the others' are the kept
+/// pass's, bit for bit).
+fn face_wall_sums(p: &Params, s: &FluidState, dt: f64, sc: &mut Scratch) {
+    let Some(w) = p.polygons.as_ref().filter(|w| w.is_flexible()) else {
+        return;
+    };
+    let (pstar, vstar, dirty) = (&sc.pstar, &sc.vstar, &sc.reuse.stage_dirty);
+    let sums: Vec<_> = dirty
+        .par_iter()
+        .map(|&i| w.sums(&pstar[i as usize], &virtual_of(p, s, vstar, dt, i as usize)))
+        .collect();
+    for (&i, v) in dirty.iter().zip(sums) {
+        sc.wall[i as usize] = v;
+    }
+}
+
+/// What particle i's virtual points' pressures are made from.
+fn virtual_of(p: &Params, s: &FluidState, vstar: &[[f64; 3]], dt: f64, i: usize) -> Virtual {
+    Virtual {
         vstar: vstar[i],
         p_i: s.pressure[i],
         rho_dt: p.rho / dt,
         rho_g: p.g.map(|g| p.rho * g),
         clamp: p.stabilization.clamp_negative_pressure,
-    };
-    (0..s.pos.len())
-        .into_par_iter()
-        .map(|i| w.sums(&sc.pstar[i], &virt(i)))
-        .collect_into_vec(&mut sc.wall);
+    }
 }
 
 /// A flexible polygon wall's patch pressures: the fluid's pressure of

@@ -133,18 +133,30 @@ impl IterateCache {
 
     /// Record what a repeat of this full pass of the first step needs: the
     /// patch's particles and the particles whose lists hold one (their
-    /// stage reads the patch's r* and V*). Dummies have no PPE row and no
-    /// stage.
-    pub(crate) fn record_stage(&mut self, p: &Params, s: &FluidState, nbrs: &Neighbors, dt: f64) {
+    /// stage reads the patch's r* and V*), or with a flexible polygon wall
+    /// the particles whose wall sums at r* (`pstar`) see its face. Dummies
+    /// have no PPE row and no stage.
+    pub(crate) fn record_stage(
+        &mut self,
+        p: &Params,
+        (s, pstar): (&FluidState, &[[f64; 3]]),
+        nbrs: &Neighbors,
+        dt: f64,
+    ) {
         let n = s.pos.len();
         let patch_of = |j: u32| s.patch[j as usize] != NONE;
+        let face = |i: u32| {
+            p.polygons
+                .as_ref()
+                .is_some_and(|w| w.face_reaches(&pstar[i as usize]))
+        };
         self.stage_patch.clear();
         self.stage_patch
             .extend((0..n as u32).filter(|&i| patch_of(i)));
         self.stage_dirty.clear();
         self.stage_dirty.extend((0..n as u32).filter(|&i| {
             s.kind[i as usize] != Kind::Dummy
-                && (patch_of(i) || nbrs.of(i as usize).iter().any(|&j| patch_of(j)))
+                && (patch_of(i) || face(i) || nbrs.of(i as usize).iter().any(|&j| patch_of(j)))
         }));
         let nchunks = n.div_ceil(CHUNK);
         self.stage_range.clear();

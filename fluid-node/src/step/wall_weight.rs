@@ -101,30 +101,42 @@ pub struct Polygons {
     dim: usize,
     origin: [f64; 3],
     cells: Cells,
-    /// The tank's flexible face, if the scene has one.
+    /// The tank's flexible face, if the scene has one, and the axis its
+    /// points shift along.
     flex: Option<Flexible>,
+    shift_axis: usize,
 }
 
 /// The lattice cells over the solid: share, wall normal and the wall's
-/// velocity along it (0 but on the flexible face), x fastest.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// velocity along it (0 but on the flexible face), x fastest. Two tables
+/// are equal when they cover the same cells: the values follow from the
+/// surface and the flexible face's position, which is the state of a
+/// step, not a parameter (a repeated step with the face elsewhere has the
+/// same parameters).
+#[derive(Clone, Debug, Default)]
 struct Cells {
     first: [i64; 3],
     dims: [usize; 3],
     share: Vec<f64>,
     normal: Vec<[f64; 3]>,
-    vn: Vec<f64>,
+    /// Each cell's (shift of its point along the flexible face's axis,
+    /// wall velocity along its normal): zero but in the face's columns;
+    /// and the largest shift.
+    motion: Vec<[f64; 2]>,
+    slack: f64,
 }
 
 /// The flexible face: a plane of the tank whose patches (one per lattice
-/// cell across it, the interface points) move along its normal. Each
-/// patch's column of cells (the one in front of the face and those behind
-/// it) follows its displacement: share clamp(½ + (s₀ − δ)/l0, 0, 1) with
-/// s₀ the rest depth and δ the patch's outward displacement (exact while
-/// |δ| ≤ l0: only the two cells next to the face change), and their
-/// virtual points carry the wall's velocity into eq. 6's Neumann
-/// condition.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// cell across it, the interface points) move along its normal. The
+/// virtual points of each patch's column of cells (those behind the face)
+/// move with the patch's normal displacement δ, as the wall and dummy
+/// particles behind a flexible patch do, with their rest shares, and
+/// carry the wall's velocity into eq. 6's Neumann condition. (Cells
+/// taking a share as the face passes them would put a virtual point in
+/// front of the face, among the fluid particles, when it moves in.) The
+/// surface the fluid is kept off moves with δ, interpolated bilinearly
+/// between the patches. |δ| is held under a spacing.
+#[derive(Clone, Debug, Default)]
 struct Flexible {
     /// Unit normal into the fluid, along the face's axis `axis`.
     normal: [f64; 3],
@@ -138,28 +150,40 @@ struct Flexible {
     first: [f64; 2],
     dims: [usize; 2],
     iface: Vec<u32>,
-    /// The columns' table cells: (table index, interface index, depths).
-    band: Vec<(usize, u32, Depth)>,
+    /// The columns' table cells: (table index, interface index).
+    band: Vec<(usize, u32)>,
     /// Each patch's outward displacement and its wall's velocity into the
     /// fluid, m and m/s.
     out: Vec<f64>,
     speed: Vec<f64>,
 }
 
-/// A column cell's rest depth below the flexible face, and below the
-/// nearest other surface if that is nearer (∞ otherwise): its depth with
-/// the face moved out by δ is min(face − δ, other).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct Depth {
-    face: f64,
-    other: f64,
+impl PartialEq for Cells {
+    fn eq(&self, o: &Self) -> bool {
+        self.first == o.first && self.dims == o.dims
+    }
+}
+
+/// The same face, wherever it has moved to.
+impl PartialEq for Flexible {
+    fn eq(&self, o: &Self) -> bool {
+        self.normal == o.normal
+            && self.axis == o.axis
+            && self.face == o.face
+            && self.across == o.across
+            && self.n_across == o.n_across
+            && self.first == o.first
+            && self.dims == o.dims
+            && self.iface == o.iface
+            && self.band == o.band
+    }
 }
 
 impl Flexible {
     /// The patches' value `v` at `x` across the face, bilinear between the
     /// patches' centres (0 beyond the patch, and off the band).
     fn at(&self, v: &[f64], x: &[f64; 3], l0: f64) -> f64 {
-        if (x[self.axis] - self.face).abs() >= l0 {
+        if (x[self.axis] - self.face).abs() >= 2.0 * l0 {
             return 0.0;
         }
         let mut base = [0i64; 2];
@@ -210,6 +234,7 @@ impl Polygons {
             origin,
             cells: Cells::default(),
             flex: None,
+            shift_axis: 0,
         };
         w.cells = w.tabulate();
         w
@@ -257,35 +282,18 @@ impl Polygons {
                 }
             });
             f.iface[g[0] + f.dims[0] * g[1]] = k as u32;
-            // The patch's column of cells: the one in front of the face,
-            // then every one behind it in the table.
+            // The patch's column of cells behind the face in the table.
             let out_dir = -normal[axis];
-            for m in -1.. {
+            for m in 0.. {
                 let mut y = *x;
                 y[axis] += out_dir * (m as f64 + 0.5) * l0;
                 let Some(idx) = self.table_index(&y) else {
                     break;
                 };
-                if self.cells.share[idx] <= 0.0 {
-                    self.cells.normal[idx] = normal;
-                }
-                // The depth below the face, and that below any other
-                // surface nearer than the face (the shell's back).
-                let (s0, below) = (self.surface.depth(&y), (m as f64 + 0.5) * l0);
-                let depth = if s0 < below - 1e-9 * l0 {
-                    Depth {
-                        face: below,
-                        other: s0,
-                    }
-                } else {
-                    Depth {
-                        face: s0,
-                        other: f64::INFINITY,
-                    }
-                };
-                f.band.push((idx, k as u32, depth));
+                f.band.push((idx, k as u32));
             }
         }
+        self.shift_axis = axis;
         self.flex = Some(f);
         self
     }
@@ -309,9 +317,30 @@ impl Polygons {
         self.flex.is_some()
     }
 
+    /// Can a particle at `x` see a cell of the flexible face's columns
+    /// (its sums then change as the face moves)? Conservative: within the
+    /// larger radius of the front cells' plane (half a spacing in front of
+    /// the face) or behind it, across the patches' extent widened by the
+    /// radius.
+    pub(crate) fn face_reaches(&self, x: &[f64; 3]) -> bool {
+        let Some(f) = &self.flex else {
+            return false;
+        };
+        let (l0, reach) = (self.l0, self.reach);
+        let in_front = (x[f.axis] - f.face) * f.normal[f.axis];
+        if in_front >= 0.5 * l0 + reach {
+            return false;
+        }
+        (0..f.n_across).all(|k| {
+            let u = x[f.across[k]];
+            let last = f.first[k] + (f.dims[k] - 1) as f64 * l0;
+            u > f.first[k] - 0.5 * l0 - reach && u < last + 0.5 * l0 + reach
+        })
+    }
+
     /// Move the flexible face to the patches' displacements `disp` and
-    /// velocities `vel` (interface order): the band's shares, and the
-    /// wall's velocity its virtual points carry. An error names a patch
+    /// velocities `vel` (interface order): its virtual points, and the
+    /// wall's velocity they carry. An error names a patch
     /// that moved by more than a spacing along the normal (the band would
     /// no longer hold the wall) or fields of the wrong length.
     pub fn move_face(&mut self, disp: &[[f64; 3]], vel: &[[f64; 3]]) -> Result<(), String> {
@@ -340,24 +369,25 @@ impl Polygons {
             f.speed[k] = dot3(v, &f.normal);
         }
         let c = &mut self.cells;
-        for &(idx, k, depth) in &f.band {
+        let out_dir = -f.normal[f.axis];
+        for &(idx, k) in &f.band {
             let k = k as usize;
-            let s = (depth.face - f.out[k]).min(depth.other);
-            let share = (0.5 + s / l0).clamp(0.0, 1.0);
-            // A cell the face just left is empty, not 1e-16 full.
-            c.share[idx] = if share < 1e-12 { 0.0 } else { share };
-            c.vn[idx] = dot3(&vel[k], &c.normal[idx]);
+            c.motion[idx] = [out_dir * f.out[k], dot3(&vel[k], &c.normal[idx])];
         }
+        c.slack = f.out.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
         Ok(())
     }
 
     /// The signed depth at `x`, the flexible face at its displacement.
     #[inline(always)]
     pub(crate) fn depth(&self, x: &[f64; 3]) -> f64 {
-        let s = self.surface.depth(x);
         match &self.flex {
-            Some(f) => s - f.at(&f.out, x, self.l0),
-            None => s,
+            Some(f) => {
+                let out = f.at(&f.out, x, self.l0);
+                let max = f.normal[f.axis] < 0.0;
+                self.surface.depth_moved(x, (f.axis, max, out))
+            }
+            None => self.surface.depth(x),
         }
     }
 
@@ -388,7 +418,7 @@ impl Polygons {
         let total = c.dims[0] * c.dims[1] * c.dims[2];
         c.share = vec![0.0; total];
         c.normal = vec![[0.0; 3]; total];
-        c.vn = vec![0.0; total];
+        c.motion = vec![[0.0; 2]; total];
         let h = 1e-3 * self.l0;
         for k in 0..c.dims[2] {
             for j in 0..c.dims[1] {
@@ -430,13 +460,26 @@ impl Polygons {
     /// larger radius with a solid share): `visit(o, |o|², f, n, vn)`, n the
     /// wall's normal at the cell and vn the wall's velocity along it.
     #[inline(always)]
-    fn each_point(&self, x: &[f64; 3], mut visit: impl FnMut([f64; 3], f64, f64, &[f64; 3], f64)) {
+    fn each_point(&self, x: &[f64; 3], visit: impl FnMut([f64; 3], f64, f64, &[f64; 3], f64)) {
+        self.each_point_moving(x, true, visit)
+    }
+
+    /// [`Self::each_point`] with the flexible face's points where it has
+    /// moved them (`moving`) or at their cells.
+    #[inline(always)]
+    fn each_point_moving(
+        &self,
+        x: &[f64; 3],
+        moving: bool,
+        mut visit: impl FnMut([f64; 3], f64, f64, &[f64; 3], f64),
+    ) {
         if !self.near(x) {
             return;
         }
         let c = &self.cells;
         let reach2 = self.reach * self.reach;
-        let m = self.reach / self.l0;
+        // A flexible face's points are up to `slack` off their cells.
+        let m = (self.reach + if moving { c.slack } else { 0.0 }) / self.l0;
         let (mut lo, mut hi) = ([0usize; 3], [0usize; 3]);
         for a in 0..self.dim {
             let u = (x[a] - self.origin[a]) / self.l0 - 0.5 - c.first[a] as f64;
@@ -456,10 +499,14 @@ impl Polygons {
                         continue;
                     }
                     let y = self.centre([i, j, k], c);
-                    let o = [y[0] - x[0], y[1] - x[1], y[2] - x[2]];
+                    let mut o = [y[0] - x[0], y[1] - x[1], y[2] - x[2]];
+                    let [shift, vn] = c.motion[row + i];
+                    if moving && shift != 0.0 {
+                        o[self.shift_axis] += shift;
+                    }
                     let r2 = dot3(&o, &o);
                     if r2 < reach2 && r2 > 1e-12 * self.l0 * self.l0 {
-                        visit(o, r2, f, &c.normal[row + i], c.vn[row + i]);
+                        visit(o, r2, f, &c.normal[row + i], vn);
                     }
                 }
             }
@@ -529,10 +576,13 @@ impl Polygons {
         });
     }
 
-    /// Z_l alone (the viscous term at rⁿ).
+    /// Z_l alone (the viscous term at rⁿ), a flexible face's points at
+    /// their cells: V* is then the same whatever the face does in the step
+    /// (a repeated step keeps it), at an error of ν c V_i ΔZ_l from a face
+    /// moved by δ ≪ l0, against its viscous term ν c V_i Z_l.
     pub(crate) fn laplacian_weight(&self, x: &[f64; 3]) -> f64 {
         let mut z = 0.0;
-        self.each_point(x, |_, r2, f, _, _| {
+        self.each_point_moving(x, false, |_, r2, f, _, _| {
             if r2 < self.rl.1 {
                 z += f * w2(r2, self.rl.0, self.rl.1).0;
             }
@@ -669,16 +719,19 @@ mod tests {
 
     /// At rest the flexible face is the rigid one, sum for sum. Moved out
     /// by a spacing it is the rigid face a cell farther: a particle a
-    /// spacing farther out sees the same sums (the lattice is periodic),
-    /// and it moves continuously in between. Beyond a spacing the move is
-    /// refused, naming the patch.
+    /// spacing farther out sees the same sums, and they change
+    /// continuously in between. Beyond a spacing the move is refused,
+    /// naming the patch.
     #[test]
-    fn a_flexible_face_moves_its_cells_shares() {
+    fn a_flexible_face_moves_its_virtual_points() {
         for dim in [2, 3] {
             let l0 = 0.01;
             let rigid = walls(dim);
             let mut w = flexible(dim);
             let n = w.flex.as_ref().map_or(0, |f| f.out.len());
+            // A point switching on at full weight would change Z by about
+            // 0.17 n0; a face moved by 0.01 l0 moves Z by under 0.01 n0.
+            let n0 = reference(dim, l0, 2.1 * l0).n0;
             let mid = if dim == 3 {
                 [0.1 + 0.5 * l0; 2]
             } else {
@@ -709,7 +762,7 @@ mod tests {
                     .expect("moved");
                 let z = w.sums(&x, &rest()).z;
                 assert!(
-                    z < prev && prev - z < 0.01 * b.z,
+                    z < prev && prev - z < 0.01 * n0,
                     "dim {dim} at {d}: {z} after {prev}"
                 );
                 prev = z;
