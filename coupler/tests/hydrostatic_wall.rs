@@ -141,8 +141,8 @@ fn a_flexible_patch_of_the_wall_deflects_as_its_own_beam() {
 /// The same wall as a polygon wall (`fluid.walls = "polygons"`): the face
 /// is the beam's own surface, moved and loaded through its elements'
 /// shape functions (`coupler/src/shape.rs`). Within 3 % of the beam;
-/// measured over 0.3–0.4 s 1.9–2.3 % below it with either scheme (over
-/// 0.3–1.5 s of the shipped scene, implicit: 0.06–0.23 % below).
+/// measured over 0.3–0.4 s 2.0–2.2 % below it with either scheme (over
+/// 0.3–1.5 s of the shipped scene, implicit: within 0.13 %).
 #[test]
 fn a_polygon_wall_deflects_as_the_beam_through_its_shape_functions() {
     check_deflection(&["fluid.walls=\"polygons\""], 0.03);
@@ -150,7 +150,7 @@ fn a_polygon_wall_deflects_as_the_beam_through_its_shape_functions() {
 
 /// KFBI on the polygon wall's patches (`coupling.mapping = "kfbi"`), the
 /// mapping the shape functions are compared with: within 5 % (measured
-/// 1.9–2.1 % below over 0.3–0.4 s; on this smooth load the two agree).
+/// 2.0–2.2 % below over 0.3–0.4 s; on this smooth load the two agree).
 #[test]
 fn kfbi_maps_the_polygon_walls_patches_too() {
     let ys = [0.05, 0.10, 0.15];
