@@ -317,10 +317,11 @@ impl Polygons {
         self.flex.is_some()
     }
 
-    /// Can a particle at `x` see a cell of the flexible face's columns
+    /// Can a particle at `x` see a point of the flexible face's columns
     /// (its sums then change as the face moves)? Conservative: within the
-    /// larger radius of the front cells' plane (half a spacing in front of
-    /// the face) or behind it, across the patches' extent widened by the
+    /// larger radius of the plane half a spacing in front of the face (the
+    /// nearest points, half a spacing behind it, moved in by up to a
+    /// spacing) or behind it, across the patches' extent widened by the
     /// radius.
     pub(crate) fn face_reaches(&self, x: &[f64; 3]) -> bool {
         let Some(f) = &self.flex else {
@@ -340,9 +341,10 @@ impl Polygons {
 
     /// Move the flexible face to the patches' displacements `disp` and
     /// velocities `vel` (interface order): its virtual points, and the
-    /// wall's velocity they carry. An error names a patch
-    /// that moved by more than a spacing along the normal (the band would
-    /// no longer hold the wall) or fields of the wrong length.
+    /// wall's velocity they carry. An error names a patch that moved by
+    /// more than a spacing along the normal (its first points would pass
+    /// in front of the face's rest position by more than half a spacing,
+    /// among the fluid's lattice) or fields of the wrong length.
     pub fn move_face(&mut self, disp: &[[f64; 3]], vel: &[[f64; 3]]) -> Result<(), String> {
         let l0 = self.l0;
         let Some(f) = self.flex.as_mut() else {
