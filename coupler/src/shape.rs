@@ -233,6 +233,11 @@ mod tests {
         (nodes, els)
     }
 
+    /// `n` patches of area `area` facing −x: their normals and areas.
+    fn facing(n: usize, area: f64) -> (Vec<[f64; 3]>, Vec<f64>) {
+        (vec![[-1.0, 0.0, 0.0]; n], vec![area; n])
+    }
+
     /// The face's lattice cells of side `l0` over `w` × `h` at x = `x`.
     fn cells(w: f64, h: f64, l0: f64, x: f64) -> Vec<[f64; 3]> {
         let (nw, nh) = ((w / l0).round() as usize, (h / l0).round() as usize);
@@ -254,8 +259,7 @@ mod tests {
     fn plate_rows_are_partitions_of_unity_and_the_map_is_conservative() {
         let (nodes, els) = plate(12, 18, 0.05, 3.015);
         let pts = cells(0.6, 0.9, 0.03, 3.0);
-        let normals = vec![[-1.0, 0.0, 0.0]; pts.len()];
-        let areas = vec![0.03 * 0.03; pts.len()];
+        let (normals, areas) = facing(pts.len(), 0.03 * 0.03);
         let patches = Patches {
             points: &pts,
             normals: &normals,
@@ -306,8 +310,7 @@ mod tests {
         let h = 0.06;
         let (nodes, els) = plate(4, 3, h, 1.0);
         let pts = cells(0.24, 0.18, 0.03, 1.0);
-        let normals = vec![[-1.0, 0.0, 0.0]; pts.len()];
-        let areas = vec![0.03 * 0.03; pts.len()];
+        let (normals, areas) = facing(pts.len(), 0.03 * 0.03);
         let patches = Patches {
             points: &pts,
             normals: &normals,
@@ -351,8 +354,7 @@ mod tests {
         let pts: Vec<[f64; 3]> = (0..30)
             .map(|k| [0.2, 0.005 + 0.01 * k as f64, 0.0])
             .collect();
-        let normals = vec![[-1.0, 0.0, 0.0]; pts.len()];
-        let areas = vec![0.01; pts.len()];
+        let (normals, areas) = facing(pts.len(), 0.01);
         let patches = Patches {
             points: &pts,
             normals: &normals,

@@ -111,6 +111,16 @@ impl Params {
         }
     }
 
+    /// With polygon walls, the flexible face's patch centres displaced by
+    /// `disp` (interface order).
+    pub fn patch_points(&self, disp: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        self.interface_rest
+            .iter()
+            .zip(disp)
+            .map(|(x, d)| [x[0] + d[0], x[1] + d[1], x[2] + d[2]])
+            .collect()
+    }
+
     /// Fluid–fluid collision distance, m.
     pub fn collision_distance(&self) -> f64 {
         self.stabilization.collision_distance * self.l0

@@ -202,13 +202,7 @@ impl Fluid {
     pub fn interface_points(&mut self) -> Vec<[f64; 3]> {
         let s = &self.state;
         if self.params.polygons.is_some() {
-            return self
-                .params
-                .interface_rest
-                .iter()
-                .zip(&s.patch_disp)
-                .map(|(x, d)| [x[0] + d[0], x[1] + d[1], x[2] + d[2]])
-                .collect();
+            return self.params.patch_points(&s.patch_disp);
         }
         let mut out = vec![[0.0; 3]; self.params.n_interface];
         for i in 0..s.pos.len() {

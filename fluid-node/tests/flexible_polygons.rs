@@ -60,11 +60,11 @@ fn the_face_is_one_patch_per_cell_on_the_face() {
 
 /// At rest (0.5 s, dynamic stabilization 0.2 as in the shipped tanks at
 /// rest) the patches deeper than 0.04 m read ρ g (H − y) within 1 % of
-/// ρ g H (measured within 0.6 %); the three next to the free surface read
-/// less, down to none, but never more (the free surface's particles are
-/// held at P = 0), and the dry ones nothing. The force on the face is
-/// within 6 % of ρ g H² / 2 (measured 4.7 % low, all of it from those
-/// three patches).
+/// ρ g H (measured within 0.6 %); the four within 0.04 m of the free
+/// surface read less, down to none, but never more (the free surface's
+/// particles are held at P = 0), and the dry ones nothing. The force on
+/// the face is within 6 % of ρ g H² / 2 (measured 4.7 % low, nearly all
+/// of it from those four patches).
 #[test]
 fn at_rest_the_patches_read_the_hydrostatic_pressure() {
     let mut f =

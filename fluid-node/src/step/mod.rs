@@ -348,12 +348,7 @@ fn face_pressures(p: &Params, s: &FluidState, sc: &mut Scratch) {
     if !p.polygons.as_ref().is_some_and(|w| w.is_flexible()) {
         return;
     }
-    let points: Vec<[f64; 3]> = p
-        .interface_rest
-        .iter()
-        .zip(&s.patch_disp)
-        .map(|(x, d)| [x[0] + d[0], x[1] + d[1], x[2] + d[2]])
-        .collect();
+    let points = p.patch_points(&s.patch_disp);
     let rho_g = p.g.map(|g| p.rho * g);
     let fluid = (&sc.pstar[..], &sc.p_new[..], &s.kind[..]);
     sc.face_pressure = crate::sensors::pressure_at(&points, p.rn.re, fluid, &rho_g);
