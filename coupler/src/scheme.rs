@@ -19,8 +19,8 @@ use crate::acceleration::Accelerator;
 use crate::config::{CouplingConfig, MappingKind, OnMaxIterations, SchemeKind};
 use crate::kfbi::{pressure_forces, Kfbi, MappingError, Parts, Patches};
 use proto::{
-    field, Advance, AdvanceReply, Configure, ConfigureReply, Field, InterfaceMesh, Participant,
-    ParticipantError, Role, PROTOCOL_VERSION,
+    field, Advance, AdvanceReply, CheckpointOp, Configure, ConfigureReply, Field, InterfaceMesh,
+    Participant, ParticipantError, Role, CHECKPOINT_IN_ADVANCE, PROTOCOL_VERSION,
 };
 use serde::{Deserialize, Serialize};
 
@@ -128,6 +128,14 @@ struct Side {
     can_defer: bool,
     /// A deferred pass waits for `commit`.
     deferred: bool,
+    /// Its `hello` lists `checkpoint_in_advance`: a checkpoint call rides
+    /// on the next `advance` (`Advance::checkpoint`) instead of its own
+    /// round trip.
+    can_carry: bool,
+    /// The checkpoint call the next `advance` carries.
+    pending: Option<CheckpointOp>,
+    /// Checkpoint calls carried by an `advance`.
+    carried_checkpoints: u64,
     /// Wall time of the `commit` calls, s, and their count.
     commit_s: f64,
     commit_calls: u64,
@@ -139,6 +147,42 @@ struct Side {
 }
 
 impl Side {
+    /// `write_checkpoint` or `read_checkpoint` as a call of its own.
+    fn checkpoint_call(
+        &mut self,
+        op: CheckpointOp,
+        window: u64,
+        t: f64,
+    ) -> Result<(), CouplingError> {
+        let t0 = std::time::Instant::now();
+        let r = match op {
+            CheckpointOp::Write => {
+                self.p
+                    .write_checkpoint()
+                    .map_err(self.err("write_checkpoint", window, t))
+            }
+            CheckpointOp::Read => {
+                self.p
+                    .read_checkpoint()
+                    .map_err(self.err("read_checkpoint", window, t))
+            }
+        };
+        self.checkpoint_s += t0.elapsed().as_secs_f64();
+        self.checkpoint_calls += 1;
+        r
+    }
+
+    /// The checkpoint call waiting for a pass, made now.
+    fn settle_checkpoint(&mut self, window: u64, t: f64) -> Result<(), CouplingError> {
+        match self.pending.take() {
+            Some(op) => {
+                self.carried_checkpoints -= 1;
+                self.checkpoint_call(op, window, t)
+            }
+            None => Ok(()),
+        }
+    }
+
     fn err(
         &self,
         verb: &'static str,
@@ -231,7 +275,7 @@ fn configure(
     scene: &str,
     threads: u32,
 ) -> Result<Side, CouplingError> {
-    let (reply, can_defer) = configure_reply(&mut *p, role, scene, threads, 0, 0.0)?;
+    let (reply, caps) = configure_reply(&mut *p, role, scene, threads, 0, 0.0)?;
     let n = reply.probes.len();
     Ok(Side {
         p,
@@ -241,8 +285,11 @@ fn configure(
         dt_next: reply.dt_max,
         reply,
         stats: Vec::new(),
-        can_defer,
+        can_defer: caps.defer,
         deferred: false,
+        can_carry: caps.checkpoint_in_advance,
+        pending: None,
+        carried_checkpoints: 0,
         commit_s: 0.0,
         commit_calls: 0,
         advance_s: 0.0,
@@ -252,8 +299,16 @@ fn configure(
     })
 }
 
+/// What a participant's `hello` offers of the optional features.
+struct Capabilities {
+    /// Deferred passes and `commit` (`defer`).
+    defer: bool,
+    /// The checkpoint call inside `advance` (`checkpoint_in_advance`).
+    checkpoint_in_advance: bool,
+}
+
 /// `hello` (version check) and `configure`, with the reply checked; and
-/// whether the participant offers deferred passes (capability `defer`).
+/// the optional features the participant offers.
 fn configure_reply(
     p: &mut dyn Participant,
     role: Role,
@@ -261,9 +316,13 @@ fn configure_reply(
     threads: u32,
     window: u64,
     t: f64,
-) -> Result<(ConfigureReply, bool), CouplingError> {
+) -> Result<(ConfigureReply, Capabilities), CouplingError> {
     let hello = p.hello();
-    let can_defer = hello.capabilities.iter().any(|c| c == "defer");
+    let has = |name: &str| hello.capabilities.iter().any(|c| c == name);
+    let caps = Capabilities {
+        defer: has("defer"),
+        checkpoint_in_advance: has(CHECKPOINT_IN_ADVANCE),
+    };
     if hello.version != PROTOCOL_VERSION {
         return Err(CouplingError::Participant {
             role: role.as_str(),
@@ -313,7 +372,7 @@ fn configure_reply(
             ),
         });
     }
-    Ok((reply, can_defer))
+    Ok((reply, caps))
 }
 
 /// Typical spacing of a point set: the median nearest-neighbour distance
@@ -605,10 +664,12 @@ impl Coupling {
             .flatten()
         {
             let role = side.role;
-            let (reply, can_defer) =
+            let (reply, caps) =
                 configure_reply(&mut *side.p, role, &self.scene, self.threads, window, t)?;
-            side.can_defer = can_defer;
+            side.can_defer = caps.defer;
             side.deferred = false;
+            side.can_carry = caps.checkpoint_in_advance;
+            side.pending = None;
             let old = &side.reply;
             if reply.mesh.len() != old.mesh.len() || reply.probes != old.probes {
                 return Err(CouplingError::Reply {
@@ -782,6 +843,7 @@ impl Coupling {
             t,
             dt,
             fields,
+            checkpoint: side.pending.take(),
         };
         let t0 = std::time::Instant::now();
         let reply = side.p.advance(&req);
@@ -844,6 +906,7 @@ impl Coupling {
     /// The window is over: complete the fluid's deferred pass (`commit`)
     /// and keep its probes and next step; its stats are added to the pass's.
     fn commit_fluid(&mut self) -> Result<(), CouplingError> {
+        self.settle_checkpoints()?;
         let (window, t) = (self.window, self.t);
         let Some(side) = self.fluid.as_mut() else {
             return Ok(());
@@ -1146,6 +1209,9 @@ impl Coupling {
         Ok(())
     }
 
+    /// Write (`write`) or read the checkpoint of the fluid and/or the
+    /// structure. A side that takes it inside `advance` gets it with its
+    /// next pass, which always follows; the others get the call now.
     fn checkpoint(
         &mut self,
         write: bool,
@@ -1153,6 +1219,11 @@ impl Coupling {
         structure: bool,
     ) -> Result<(), CouplingError> {
         let (window, t) = (self.window, self.t);
+        let op = if write {
+            CheckpointOp::Write
+        } else {
+            CheckpointOp::Read
+        };
         let f = if fluid { self.fluid.as_mut() } else { None };
         let s = if structure {
             self.structure.as_mut()
@@ -1160,19 +1231,26 @@ impl Coupling {
             None
         };
         for side in [f, s].into_iter().flatten() {
-            let t0 = std::time::Instant::now();
-            let r = if write {
-                side.p
-                    .write_checkpoint()
-                    .map_err(side.err("write_checkpoint", window, t))
+            side.settle_checkpoint(window, t)?;
+            if side.can_carry {
+                side.pending = Some(op);
+                side.carried_checkpoints += 1;
             } else {
-                side.p
-                    .read_checkpoint()
-                    .map_err(side.err("read_checkpoint", window, t))
-            };
-            side.checkpoint_s += t0.elapsed().as_secs_f64();
-            side.checkpoint_calls += 1;
-            r?;
+                side.checkpoint_call(op, window, t)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Make the checkpoint calls still waiting for a pass (none, when every
+    /// checkpoint is followed by its side's `advance`, as in [`Self::implicit`]).
+    fn settle_checkpoints(&mut self) -> Result<(), CouplingError> {
+        let (window, t) = (self.window, self.t);
+        for side in [self.fluid.as_mut(), self.structure.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            side.settle_checkpoint(window, t)?;
         }
         Ok(())
     }
@@ -1435,6 +1513,12 @@ impl Coupling {
                 format!("{r}_checkpoint_calls"),
                 side.checkpoint_calls.into(),
             );
+            if side.carried_checkpoints > 0 {
+                m.insert(
+                    format!("{r}_checkpoints_in_advance"),
+                    side.carried_checkpoints.into(),
+                );
+            }
         }
         m.insert("mapping_s".into(), self.mapping_s.into());
         m.insert("acceleration_s".into(), self.acceleration_s.into());

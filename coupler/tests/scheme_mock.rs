@@ -235,6 +235,19 @@ fn build_full(
     structure_dt: f64,
     cfg: CouplingConfig,
 ) -> Result<(Coupling, f64, usize), CouplingError> {
+    let (fluid, structure, k, n) = parts(mu, c, clamp, jump, structure_dt);
+    let c = Coupling::new(Some(Box::new(fluid)), Some(Box::new(structure)), "", 1, cfg)?;
+    Ok((c, k, n))
+}
+
+/// The two mock participants of [`build_full`], their stiffness and node count.
+fn parts(
+    mu: f64,
+    c: f64,
+    clamp: bool,
+    jump: Option<(f64, f64)>,
+    structure_dt: f64,
+) -> (AddedMassFluid, Oscillators, f64, usize) {
     let mut particles = Vec::new();
     for i in 0..20 {
         for j in 0..20 {
@@ -269,8 +282,7 @@ fn build_full(
         k,
         dt_max: structure_dt,
     };
-    let c = Coupling::new(Some(Box::new(fluid)), Some(Box::new(structure)), "", 1, cfg)?;
-    Ok((c, k, n))
+    (fluid, structure, k, n)
 }
 
 fn cfg(scheme: SchemeKind, acc: AccelerationKind) -> CouplingConfig {
@@ -519,4 +531,109 @@ fn a_window_without_a_fixed_point_accepts_its_best_iterate() {
     assert!(!r.converged);
     assert!(r.residual < last, "accepted {} vs last {last}", r.residual);
     assert_eq!(r.iterations, 26);
+}
+
+/// A participant that takes the checkpoint call inside `advance`
+/// (capability `checkpoint_in_advance`, as every node served on the bus
+/// does), counting the checkpoint calls that still come on their own.
+struct Carrying {
+    inner: Box<dyn Participant>,
+    separate: std::sync::Arc<std::sync::atomic::AtomicU32>,
+}
+
+impl Participant for Carrying {
+    fn hello(&mut self) -> HelloReply {
+        let mut h = self.inner.hello();
+        h.capabilities.push(CHECKPOINT_IN_ADVANCE.into());
+        h
+    }
+    fn configure(&mut self, req: &Configure) -> Result<ConfigureReply, ParticipantError> {
+        self.inner.configure(req)
+    }
+    fn write_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.separate
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        self.inner.write_checkpoint()
+    }
+    fn read_checkpoint(&mut self) -> Result<(), ParticipantError> {
+        self.separate
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        self.inner.read_checkpoint()
+    }
+    fn advance(&mut self, req: &Advance) -> Result<AdvanceReply, ParticipantError> {
+        advance_with_checkpoint(&mut *self.inner, req)
+    }
+    fn snapshot(&mut self) -> Result<Snapshot, ParticipantError> {
+        self.inner.snapshot()
+    }
+    fn save_state(&mut self) -> Result<Vec<u8>, ParticipantError> {
+        self.inner.save_state()
+    }
+    fn load_state(&mut self, b: &[u8]) -> Result<(), ParticipantError> {
+        self.inner.load_state(b)
+    }
+    fn finalize(&mut self) -> Result<FinalizeReply, ParticipantError> {
+        self.inner.finalize()
+    }
+}
+
+/// Participants that take the checkpoint inside `advance` get no
+/// checkpoint call of its own, and the implicit run is bit for bit the one
+/// with separate calls (the added-mass case, IQN-ILS: several iterations
+/// per window, so both the window's write and the repeats' reads ride).
+#[test]
+fn checkpoints_carried_by_advance_give_the_same_run_without_their_calls() {
+    let run = |carry: bool| {
+        let (fluid, structure, _, _) = parts(500.0, 0.0, false, None, f64::INFINITY);
+        let separate = std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0));
+        let wrap = |p: Box<dyn Participant>| -> Box<dyn Participant> {
+            if carry {
+                Box::new(Carrying {
+                    inner: p,
+                    separate: separate.clone(),
+                })
+            } else {
+                p
+            }
+        };
+        let mut conf = cfg(SchemeKind::Implicit, AccelerationKind::IqnIls);
+        conf.relaxation = 0.04;
+        let mut c = Coupling::new(
+            Some(wrap(Box::new(fluid))),
+            Some(wrap(Box::new(structure))),
+            "",
+            1,
+            conf,
+        )
+        .unwrap();
+        let mut iterations = 0;
+        for _ in 0..20 {
+            iterations += c.step(1e-3).unwrap().iterations;
+        }
+        let times = c.time_json();
+        let n = |k: &str| times.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
+        let carried = n("fluid_checkpoints_in_advance") + n("structure_checkpoints_in_advance");
+        let calls = n("fluid_checkpoint_calls") + n("structure_checkpoint_calls");
+        let sep = separate.load(std::sync::atomic::Ordering::SeqCst);
+        (
+            c.interface_displacement().to_vec(),
+            iterations,
+            carried,
+            calls,
+            sep,
+        )
+    };
+    let (d0, it0, carried0, calls0, _) = run(false);
+    let (d1, it1, carried1, calls1, sep1) = run(true);
+    assert!(
+        it0 > 40,
+        "{it0} iterations in 20 windows: the repeats must be exercised"
+    );
+    assert_eq!(d0, d1, "the same displacements, bit for bit");
+    assert_eq!(it0, it1);
+    assert_eq!((carried0, calls1, sep1), (0, 0, 0));
+    // Per window: the fluid's and the structure's write, and both reads of
+    // every repeat.
+    assert_eq!(carried1, calls0);
+    assert_eq!(calls0 as u32, 2 * 20 + 2 * (it0 - 20));
 }

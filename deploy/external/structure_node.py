@@ -573,7 +573,7 @@ class StructureParticipant:
 
     def handle(self, verb, req):
         if verb == "hello":
-            return {"version": VERSION, "role": ROLE, "name": NAME, "capabilities": ["checkpoint", "save_state", "snapshot"]}
+            return {"version": VERSION, "role": ROLE, "name": NAME, "capabilities": CAPABILITIES}
         if verb == "configure":
             return self.configure(req)
         if verb == "write_checkpoint":
@@ -588,6 +588,9 @@ class StructureParticipant:
             self.t, self.q, self.qd, self.qdd = t, q.copy(), qd.copy(), qdd.copy()
             return {"version": VERSION}
         if verb == "advance":
+            carried = carried_checkpoint(req)
+            if carried:
+                self.handle(carried, {})
             return self.advance(req)
         if verb == "snapshot":
             return self.snapshot()
@@ -601,6 +604,22 @@ class StructureParticipant:
         if verb == "finalize":
             return {"version": VERSION, "summary": [["t_end", float(getattr(self, "t", 0.0))]]}
         raise PError("protocol", f"unknown verb {verb!r}")
+
+
+# Optional features (PROTOCOL.md): `checkpoint_in_advance` takes the
+# checkpoint call inside `advance` (its optional `checkpoint` field).
+CAPABILITIES = ["checkpoint", "save_state", "snapshot", "checkpoint_in_advance"]
+
+
+def carried_checkpoint(req):
+    """The checkpoint verb an `advance` carries (`write_checkpoint`,
+    `read_checkpoint`) or None."""
+    op = req.get("checkpoint")
+    if op is None:
+        return None
+    if op not in ("write", "read"):
+        raise PError("protocol", f"malformed advance request: `checkpoint` must be \"write\" or \"read\", got {op!r}")
+    return f"{op}_checkpoint"
 
 
 REQUIRED = {

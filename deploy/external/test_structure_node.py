@@ -81,6 +81,37 @@ class Protocol(unittest.TestCase):
         r = self.call(p, "configure", {"version": 1, "scene": "[structure]\nkind = 'disc'\n", "threads": 1})
         self.assertEqual(r["error"]["kind"], "config")
 
+    def test_checkpoint_carried_by_advance(self):
+        """`advance` with `checkpoint` = write / read acts as the separate
+        call before it: a repeat from a carried read equals the first pass."""
+        p = sn.StructureParticipant(4)
+        self.assertIn("checkpoint_in_advance", self.call(p, "hello", {"version": 1, "from": "t"})["body"]["capabilities"])
+        scene = ("[structure]\nkind = 'beam'\norigin = [0.0, 0.0, 0.0]\naxis_u = [1.0, 0.0, 0.0]\nsize = [2.0]\n"
+                 "elements = [8]\nthickness = 0.02\ndensity = 7800.0\nyoungs_modulus = 2e11\nwidth = 0.1\n"
+                 "dt = 1e-3\n[structure.edges]\nu_min = 'clamped'\nu_max = 'clamped'\n")
+        r = self.call(p, "configure", {"version": 1, "scene": scene, "threads": 1})
+        self.assertTrue(r["ok"], r)
+        n = len(r["body"]["mesh"]["points"])
+        force = [0.0, 50.0, 0.0] * n
+
+        def advance(op, it):
+            body = {"version": 1, "window": 0, "iteration": it, "t": 0.0, "dt": 1e-3,
+                    "fields": [{"name": "force", "components": 3, "values": force}]}
+            if op:
+                body["checkpoint"] = op
+            return self.call(p, "advance", body)
+
+        first = advance("write", 0)
+        self.assertTrue(first["ok"], first)
+        again = advance("read", 1)
+        self.assertTrue(again["ok"], again)
+        self.assertEqual(first["body"]["fields"], again["body"]["fields"])
+        # Without the carried read the node is at the window's end, not at t = 0.
+        self.assertEqual(advance(None, 2)["error"]["kind"], "state")
+        bad = advance("later", 2)
+        self.assertEqual(bad["error"]["kind"], "protocol")
+        self.assertIn("`checkpoint`", bad["error"]["message"])
+
 
 if __name__ == "__main__":
     unittest.main()

@@ -60,6 +60,7 @@ fn held(n: usize, (t, dt): (f64, f64), d: [f64; 3]) -> Advance {
             Field::new("velocity", 3, vec![0.0; 3 * n]),
         ],
         defer: false,
+        checkpoint: None,
     }
 }
 

@@ -878,6 +878,7 @@ fn flex_participant() -> (FluidParticipant, usize) {
 fn push_wall(n: usize, disp: f64) -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,

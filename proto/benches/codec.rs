@@ -28,6 +28,7 @@ fn values(n: usize, scale: f64, seed: f64) -> Vec<f64> {
 fn request(fields: Vec<Field>) -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 4_321,
         iteration: 3,

@@ -74,6 +74,7 @@ impl Participant for Echo {
 fn request() -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 12,
         iteration: 3,

@@ -30,8 +30,9 @@ use crate::check;
 use crate::codec::{self, decode_request};
 use crate::keys::{alive_key, coupler_alive_key, validate_run_id, verb_key, Verb};
 use crate::{
-    Advance, AdvanceReply, Configure, ConfigureReply, Empty, ErrorKind, FinalizeReply, Hello,
-    HelloReply, Participant, ParticipantError, Role, Snapshot, StateBlob, PROTOCOL_VERSION,
+    advance_with_checkpoint, Advance, AdvanceReply, Configure, ConfigureReply, Empty, ErrorKind,
+    FinalizeReply, Hello, HelloReply, Participant, ParticipantError, Role, Snapshot, StateBlob,
+    CHECKPOINT_IN_ADVANCE, PROTOCOL_VERSION,
 };
 
 /// Default endpoint of the local deployment: the coupler listens here and
@@ -618,7 +619,15 @@ fn dispatch(
             Verb::Hello => {
                 let req: Hello = decode_request(name, bytes)?;
                 tracing::info!(%role, from = %req.from, "hello");
-                ok(codec::encode_ok(&p.hello()))
+                let mut reply = p.hello();
+                if !reply
+                    .capabilities
+                    .iter()
+                    .any(|c| c == CHECKPOINT_IN_ADVANCE)
+                {
+                    reply.capabilities.push(CHECKPOINT_IN_ADVANCE.to_string());
+                }
+                ok(codec::encode_ok(&reply))
             }
             Verb::Configure => {
                 let req: Configure = decode_request(name, bytes)?;
@@ -636,7 +645,7 @@ fn dispatch(
             }
             Verb::Advance => {
                 let req: Advance = decode_request(name, bytes)?;
-                ok(codec::encode_ok(&p.advance(&req)?))
+                ok(codec::encode_ok(&advance_with_checkpoint(p, &req)?))
             }
             Verb::Snapshot => {
                 let _: Empty = decode_request(name, bytes)?;

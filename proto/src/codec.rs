@@ -325,6 +325,7 @@ mod tests {
     fn advance() -> Advance {
         Advance {
             defer: false,
+            checkpoint: None,
             version: PROTOCOL_VERSION,
             window: 3,
             iteration: 1,

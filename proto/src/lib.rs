@@ -55,6 +55,35 @@ impl ParticipantError {
     }
 }
 
+/// The `hello` capability of a participant that takes the checkpoint call
+/// inside `advance` ([`Advance::checkpoint`]). Every participant served on
+/// the bus ([`bus`]) has it: the serving loop makes the call
+/// ([`advance_with_checkpoint`]).
+pub const CHECKPOINT_IN_ADVANCE: &str = "checkpoint_in_advance";
+
+/// `advance` preceded by the checkpoint call it carries
+/// ([`Advance::checkpoint`]), as two separate calls would have made it. An
+/// error of the checkpoint call keeps its kind and says which call it was.
+pub fn advance_with_checkpoint(
+    p: &mut dyn Participant,
+    req: &Advance,
+) -> Result<AdvanceReply, ParticipantError> {
+    let carried = |verb: &'static str| {
+        move |e: ParticipantError| {
+            ParticipantError::new(
+                e.kind,
+                format!("{verb} (carried by advance): {}", e.message),
+            )
+        }
+    };
+    match req.checkpoint {
+        Some(CheckpointOp::Write) => p.write_checkpoint().map_err(carried("write_checkpoint"))?,
+        Some(CheckpointOp::Read) => p.read_checkpoint().map_err(carried("read_checkpoint"))?,
+        None => {}
+    }
+    p.advance(req)
+}
+
 /// A solver that the coupler drives: in-process (trait object) or over Zenoh.
 ///
 /// Fields exchanged in `advance` are flat `f64` arrays over the participant's

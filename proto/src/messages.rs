@@ -329,6 +329,22 @@ pub struct Advance {
     /// and replies with what was left out. Absent means false.
     #[serde(default, skip_serializing_if = "is_false")]
     pub defer: bool,
+    /// Optional (feature `checkpoint_in_advance`, for a participant whose
+    /// `hello` lists it): a checkpoint call to make just before this pass,
+    /// as if `write_checkpoint` or `read_checkpoint` had come first. It
+    /// saves one round trip per coupling iteration. Absent means none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint: Option<CheckpointOp>,
+}
+
+/// The checkpoint call an [`Advance`] carries (`Advance::checkpoint`).
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum CheckpointOp {
+    /// `write_checkpoint`: the pass starts a window.
+    Write,
+    /// `read_checkpoint`: the pass repeats the window.
+    Read,
 }
 
 fn is_false(b: &bool) -> bool {

@@ -218,6 +218,7 @@ fn quick() -> Timeouts {
 fn advance(window: u64, iteration: u32, t: f64, force: Vec<f64>) -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window,
         iteration,
@@ -287,6 +288,66 @@ fn full_call_sequence() {
 
     let fin = remote.finalize().expect("finalize");
     assert_eq!(fin.summary, vec![("t_end".to_string(), 1.0)]);
+    assert_eq!(server.join().expect("serve"), ServeEnd::Finalized);
+}
+
+/// The checkpoint calls carried by `advance` (`Advance::checkpoint`) do
+/// what the separate calls do: the served node lists the capability, a
+/// carried `write` keeps the window's start, a carried `read` restores it
+/// (the repeat gives the same state as a fresh pass from the start), and a
+/// carried `read` with nothing written is a `state` error naming the call.
+#[test]
+fn checkpoints_carried_by_advance_act_as_the_separate_calls() {
+    let port = free_port();
+    let server = Server::start("carry", port, Toy::new("toy-c"));
+    let bus = client("carry", port);
+    let mut remote = bus.connect(Role::Structure, quick()).expect("connect");
+    let caps = remote.hello().capabilities;
+    assert!(
+        caps.iter().any(|c| c == proto::CHECKPOINT_IN_ADVANCE),
+        "{caps:?}"
+    );
+    remote
+        .configure(&Configure {
+            version: PROTOCOL_VERSION,
+            scene: "points = 1".into(),
+            threads: 1,
+        })
+        .expect("configure");
+    let with = |op, window, iteration, t, f: f64| Advance {
+        checkpoint: op,
+        ..advance(window, iteration, t, vec![f; 3])
+    };
+    let read_first = remote
+        .advance(&with(Some(proto::CheckpointOp::Read), 0, 0, 0.0, 1.0))
+        .unwrap_err();
+    assert_eq!(read_first.kind, ErrorKind::State);
+    assert!(
+        read_first
+            .message
+            .contains("read_checkpoint (carried by advance)"),
+        "{}",
+        read_first.message
+    );
+    let x = |r: &AdvanceReply| field(&r.fields, "displacement").map(|f| f.values[0]);
+    let r = remote
+        .advance(&with(Some(proto::CheckpointOp::Write), 0, 0, 0.0, 2.0))
+        .expect("advance, write carried");
+    assert_eq!(x(&r), Some(1.0));
+    // Without the restore the state would be 1 + 0.5 * 4 = 3.
+    let r = remote
+        .advance(&with(Some(proto::CheckpointOp::Read), 0, 1, 0.0, 4.0))
+        .expect("advance, read carried");
+    assert_eq!(x(&r), Some(2.0));
+    let r = remote
+        .advance(&with(Some(proto::CheckpointOp::Write), 1, 0, 0.5, 2.0))
+        .expect("next window, write carried");
+    assert_eq!(x(&r), Some(3.0));
+    let r = remote
+        .advance(&with(Some(proto::CheckpointOp::Read), 1, 1, 0.5, 0.0))
+        .expect("read carried");
+    assert_eq!(x(&r), Some(2.0));
+    remote.finalize().expect("finalize");
     assert_eq!(server.join().expect("serve"), ServeEnd::Finalized);
 }
 

@@ -25,6 +25,7 @@ fn all_decoders(bytes: &[u8]) {
 fn sample_advance(values: Vec<f64>) -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 4,
         iteration: 2,
@@ -515,6 +516,7 @@ fn cases() -> Vec<Case> {
     ));
     let force = Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 5,
         iteration: 1,
@@ -524,6 +526,7 @@ fn cases() -> Vec<Case> {
     };
     let wall = Advance {
         defer: true,
+        checkpoint: None,
         fields: vec![
             Field::new("displacement", 3, ramp(3 * N, 1e-3)),
             Field::new("velocity", 3, ramp(3 * N, 1e-2)),

@@ -75,6 +75,7 @@ fn timeouts() -> Timeouts {
 fn advance(window: u64, t: f64, dt: f64, force: Vec<f64>) -> Advance {
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window,
         iteration: 0,

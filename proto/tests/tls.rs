@@ -329,6 +329,7 @@ fn hello_bytes() -> Vec<u8> {
 fn advance_bytes() -> Vec<u8> {
     codec::encode(&Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,
@@ -652,6 +653,7 @@ fn the_coupler_calls_both_nodes(coupler: &Bus, served: Served) {
     let reply = s
         .advance(&Advance {
             defer: false,
+            checkpoint: None,
             version: PROTOCOL_VERSION,
             window: 0,
             iteration: 0,
@@ -766,6 +768,7 @@ fn scenario_python_structure_node() {
         let r = s
             .advance(&Advance {
                 defer: false,
+                checkpoint: None,
                 version: PROTOCOL_VERSION,
                 window: 0,
                 iteration: 0,

@@ -143,6 +143,7 @@ fn adv(t: f64, dt: f64, window: u64, scale: f64) -> Advance {
     }
     Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window,
         iteration: 0,

@@ -68,6 +68,7 @@ fn configure(text: &str) -> (StructureParticipant, ConfigureReply) {
 fn advance(p: &mut StructureParticipant, t: f64, dt: f64, force: Vec<f64>) -> AdvanceReply {
     p.advance(&Advance {
         defer: false,
+        checkpoint: None,
         version: PROTOCOL_VERSION,
         window: 0,
         iteration: 0,

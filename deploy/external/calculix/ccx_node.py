@@ -204,7 +204,7 @@ class CcxParticipant:
                 "version": VERSION,
                 "role": ROLE,
                 "name": f"{NAME} (CalculiX {self.version}, {self.args.route} route)",
-                "capabilities": ["checkpoint", "save_state", "snapshot"],
+                "capabilities": sn.CAPABILITIES,
             }
         if verb == "configure":
             return self.configure(req)
@@ -215,6 +215,9 @@ class CcxParticipant:
             self.busy_checkpoint += time.perf_counter() - t0
             return {"version": VERSION}
         if verb == "advance":
+            carried = sn.carried_checkpoint(req)
+            if carried:
+                self._handle(carried, {})
             return self.advance(req)
         if verb == "snapshot":
             return self.snapshot()
