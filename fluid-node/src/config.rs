@@ -287,6 +287,14 @@ pub struct SurfaceSpec {
     /// its neighbourhood, and a cluster held at P = 0 would keep collapsing.
     #[serde(default = "d_beta_upper")]
     pub beta_upper: f64,
+    /// A step repeated from the window's checkpoint (an implicit coupling
+    /// iterate) keeps the row classes of the window's first pass (default
+    /// true). The wall's displacement then moves the pressures smoothly:
+    /// one particle that crosses a threshold between iterates jumps the
+    /// force on the wall (seen: 59.6 ↔ 61.0 N every other iterate, 30
+    /// iterations without converging), and the coupling has no fixed point.
+    #[serde(default = "d_true")]
+    pub repeats_keep_classes: bool,
 }
 
 fn d_beta_upper() -> f64 {
@@ -306,6 +314,7 @@ impl Default for SurfaceSpec {
             beta: d_beta(),
             alpha: d_alpha(),
             beta_upper: d_beta_upper(),
+            repeats_keep_classes: true,
         }
     }
 }

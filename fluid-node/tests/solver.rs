@@ -1090,7 +1090,10 @@ fn load_state_drops_the_warm_starts() {
 /// identity rows for the surface (`compact_rows = false`), with a
 /// Laplacian radius other than the density's (kernel values recomputed in
 /// the assembly), and with the face a polygon wall (the wall sums of the
-/// particles that see it recomputed).
+/// particles that see it recomputed). These run with the row classes
+/// recomputed in every repeat (`repeats_keep_classes = false`), so that a
+/// class does change; the last set keeps the first pass's classes (the
+/// default): no full assembly then, and again bit for bit.
 #[test]
 fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
     let run = |incremental: bool, collide_first: bool, sets: &[&str]| {
@@ -1163,11 +1166,13 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
         }
         Ok::<_, FluidError>(out)
     };
+    const FRESH: &str = "fluid.surface.repeats_keep_classes=false";
     for sets in [
+        &[FRESH][..],
+        &[FRESH, "fluid.ppe.compact_rows=false"][..],
+        &[FRESH, "fluid.kernel.re_laplacian=2.6"][..],
+        &[FRESH, "fluid.walls=\"polygons\""][..],
         &[][..],
-        &["fluid.ppe.compact_rows=false"][..],
-        &["fluid.kernel.re_laplacian=2.6"][..],
-        &["fluid.walls=\"polygons\""][..],
     ] {
         let (a, b) = (
             run(true, true, sets).unwrap(),
@@ -1190,6 +1195,11 @@ fn incremental_repeats_match_a_full_recomputation_bit_for_bit() {
             "{sets:?} {matrix:?}"
         );
         if sets.is_empty() {
+            // The first pass's classes kept: the 0.3 l0 move is a repeat
+            // like the others.
+            assert!(matrix[5..].iter().all(|m| *m == (true, true)), "{matrix:?}");
+        }
+        if sets == [FRESH] {
             // The collision before the PPE acted: without it the answer
             // differs (or the pairs, meeting at 0.3 l0, throw a particle
             // through a wall).

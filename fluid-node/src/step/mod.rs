@@ -118,6 +118,8 @@ fn reorder(p: &Params, s: &mut FluidState, sc: &mut Scratch) {
 struct Pass {
     /// The first step from a checkpointed state.
     first: bool,
+    /// That step repeated from the same state (its lists reused).
+    repeat: bool,
     /// A repeat of the kept pass: only the wall patch moved.
     incremental: bool,
 }
@@ -148,7 +150,11 @@ impl Step<'_> {
                 .reuse
                 .is_repeat(self.p, same, self.state, dt, self.sc.vstar.len());
         st.incremental = incremental;
-        let pass = Pass { first, incremental };
+        let pass = Pass {
+            first,
+            repeat: first && same,
+            incremental,
+        };
         self.explicit_stage(dt, incremental);
         let flag_changed = self.surface_stage(dt, pass);
         st.time_explicit = t1.elapsed().as_secs_f64();
@@ -254,6 +260,11 @@ impl Step<'_> {
         let wall = &sc.wall;
         let fields = (&s.kind[..], &sc.pstar[..], &sc.vstar[..]);
         let (dirty, range) = (&sc.reuse.stage_dirty, &sc.reuse.stage_range);
+        let keep = (p.surface.repeats_keep_classes
+            && pass.repeat
+            && sc.reuse.classes_valid
+            && sc.reuse.first_classes.len() == n)
+            .then_some(&sc.reuse.first_classes[..]);
         let changed = std::sync::atomic::AtomicBool::new(false);
         sc.surface
             .par_chunks_mut(CHUNK)
@@ -272,8 +283,11 @@ impl Step<'_> {
                     let i = c * CHUNK + k;
                     let nb = &list.list[a..b];
                     let ws = wall.get(i);
-                    let (flag, r) =
+                    let (mut flag, r) =
                         surface::classify((&rule, &src, p), i, nb, fields, (&mut wp[a..b], ws));
+                    if let Some(first) = keep {
+                        flag = first[i];
+                    }
                     if pass.incremental && flag != surf[k] {
                         changed.store(true, std::sync::atomic::Ordering::Relaxed);
                     }
@@ -290,6 +304,12 @@ impl Step<'_> {
             });
         if p.incremental_repeats && pass.first && !pass.incremental {
             sc.reuse.record_stage(p, (s, &sc.pstar), &sc.nbrs, dt);
+        }
+        if pass.first && !pass.repeat {
+            sc.reuse.classes_valid = p.surface.repeats_keep_classes;
+            if sc.reuse.classes_valid {
+                sc.reuse.first_classes.clone_from(&sc.surface);
+            }
         }
         sc.reuse.stage_keep = p.incremental_repeats && pass.first;
         changed.load(std::sync::atomic::Ordering::Relaxed)

@@ -49,6 +49,11 @@ pub(crate) struct IterateCache {
     pub stage_patch: Vec<u32>,
     pub stage_dirty: Vec<u32>,
     pub stage_range: Vec<(u32, u32)>,
+    /// The row classes of the first step's first pass from the checkpoint
+    /// (`SurfaceSpec::repeats_keep_classes`), and whether they are of the
+    /// state the lists were kept for.
+    pub first_classes: Vec<u8>,
+    pub classes_valid: bool,
     /// The scratch's matrix is that of the kept pass; spare chunks a repeat
     /// rebuilds rows into.
     pub mat_keep: bool,
