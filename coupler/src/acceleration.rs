@@ -74,7 +74,20 @@ pub struct Accelerator {
     /// made the residual grow.
     #[serde(default)]
     pub jacobian_resets: u64,
+    /// IQN-ILS: how often a window's secant columns were dropped because
+    /// an update gave back its own input ([`STALLED`]).
+    #[serde(default)]
+    pub restarts: u64,
 }
+
+/// An IQN-ILS iterate whose residual moved by less than this × its norm
+/// from the previous one reproduced the previous input: the new secant
+/// column carries only rounding, the least-squares update lands on the
+/// same input again, and the window would stall there (seen on the 3D
+/// elastic dam break with particle walls: 25 iterates at the same input,
+/// residual 3.0e-2). The window's columns are then dropped and the next
+/// input is a relaxation step.
+const STALLED: f64 = 1e-9;
 
 impl Accelerator {
     pub fn new(method: Method) -> Self {
@@ -97,6 +110,7 @@ impl Accelerator {
             z_cur: Vec::new(),
             jac_trial: None,
             jacobian_resets: 0,
+            restarts: 0,
         }
     }
 
@@ -247,8 +261,16 @@ impl Accelerator {
             }
             Method::IqnIls { omega0, filter, .. } => {
                 if let (Some(rp), Some(xtp)) = (&self.r_prev, &self.xt_prev) {
-                    self.v_cur
-                        .push(r.iter().zip(rp).map(|(a, b)| a - b).collect());
+                    let dv: Vec<f64> = r.iter().zip(rp).map(|(a, b)| a - b).collect();
+                    if dot(&dv, &dv).sqrt() <= STALLED * dot(&r, &r).sqrt() {
+                        self.v_cur.clear();
+                        self.w_cur.clear();
+                        self.restarts += 1;
+                        self.r_prev = Some(r.clone());
+                        self.xt_prev = Some(xt.to_vec());
+                        return relax(x, &r, omega0);
+                    }
+                    self.v_cur.push(dv);
                     self.w_cur
                         .push(xt.iter().zip(xtp).map(|(a, b)| a - b).collect());
                 }
@@ -486,6 +508,40 @@ mod tests {
         // IQN-ILS on a 3-dimensional linear map is exact after 3 columns + 1.
         assert!(ki <= 6, "IQN-ILS took {ki}");
         assert!(ka < 60, "Aitken took {ka}");
+    }
+
+    /// An IQN-ILS update that gets back the residual of the input before
+    /// it (a solver that returns the same output for the same input) drops
+    /// the window's columns and relaxes, instead of landing on that input
+    /// again with a secant column of rounding.
+    #[test]
+    fn a_stalled_iqn_update_restarts_with_a_relaxation_step() {
+        let mut acc = Accelerator::new(Method::IqnIls {
+            omega0: 0.5,
+            reuse: 0,
+            filter: 1e-10,
+        });
+        acc.start_window();
+        let x0 = vec![0.0; 3];
+        let x1 = acc.next(&x0, &h(&x0));
+        let x2 = acc.next(&x1, &h(&x1));
+        let _ = acc.next(&x2, &h(&x2));
+        assert_eq!(acc.restarts, 0);
+        let again = acc.next(&x2, &h(&x2));
+        assert_eq!(acc.restarts, 1);
+        let want: Vec<f64> = x2
+            .iter()
+            .zip(h(&x2))
+            .map(|(x, hx)| x + 0.5 * (hx - x))
+            .collect();
+        assert_eq!(again, want);
+        // The iteration goes on from there to the fixed point.
+        let mut x = again;
+        for _ in 0..50 {
+            x = acc.next(&x, &h(&x));
+        }
+        let err: f64 = x.iter().zip(exact()).map(|(a, b)| (a - b).abs()).sum();
+        assert!(err < 1e-9, "{x:?}");
     }
 
     /// One window of four iterations of `h` from 0.
