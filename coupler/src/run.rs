@@ -445,6 +445,9 @@ pub fn run_with_reattach(
     if matches!(c.config().method(), Method::IqnImvj { .. }) {
         summary["jacobian_resets"] = serde_json::json!(c.jacobian_resets());
     }
+    if matches!(c.config().method(), Method::IqnIls { .. }) {
+        summary["iqn_restarts"] = serde_json::json!(c.iqn_restarts());
+    }
     if let Some((v, t, p)) = out.max_vm {
         summary["max_von_mises"] = serde_json::json!({ "value": v, "t": t, "position": p });
     }

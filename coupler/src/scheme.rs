@@ -702,6 +702,11 @@ impl Coupling {
         self.accel.jacobian_resets
     }
 
+    /// IQN-ILS: how often a stalled window's secant columns were dropped.
+    pub fn iqn_restarts(&self) -> u64 {
+        self.accel.restarts
+    }
+
     pub fn config(&self) -> &CouplingConfig {
         &self.cfg
     }
