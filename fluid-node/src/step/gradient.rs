@@ -22,6 +22,10 @@ use crate::params::Params;
 use crate::vec3::{dot3, sub};
 use rayon::prelude::*;
 
+/// A particle's polygon walls: the walls, its sums, its V* and its gap
+/// speed ([`super::wall_weight::Virtual`]).
+pub(crate) type WallPart<'a> = (&'a Polygons, &'a WallSums, &'a [f64; 3], &'a f64);
+
 /// The form of eq. 2 in use.
 pub(crate) struct Gradient {
     min_form: bool,
@@ -65,17 +69,18 @@ impl Gradient {
         i: usize,
         (nbrs, wrow): (&[u32], &[f64]),
         (kind, pos, pres): (&[Kind], &[[f64; 3]], &[f64]),
-        wall: Option<(&Polygons, &WallSums, &[f64; 3])>,
+        wall: Option<WallPart<'_>>,
     ) -> [f64; 3] {
         let phat = self.p_hat(i, (nbrs, wrow), (kind, pres));
         let (mut g, mut m) = self.raw_sum(i, (nbrs, wrow), (kind, pos, pres), phat);
-        if let Some((w, ws, vstar)) = wall.filter(|(_, ws, _)| ws.z > 0.0) {
+        if let Some((w, ws, vstar, gap)) = wall.filter(|(_, ws, _, _)| ws.z > 0.0) {
             let virt = Virtual {
                 vstar: *vstar,
                 p_i: pres[i],
                 rho_dt: self.rho_dt,
                 rho_g: self.rho_g,
                 clamp: self.clamp,
+                gap_speed: *gap,
             };
             let gw = w.gradient_sum(&pos[i], pres[i] - phat, &virt);
             for a in 0..3 {
@@ -174,13 +179,23 @@ pub(crate) type StepFields<'a> = (&'a [Kind], &'a [[f64; 3]], &'a [[f64; 3]], &'
 /// keep V* and r*. Writes V^{n+1} and r^{n+1}.
 pub(crate) fn correct(
     p: &Params,
-    (nbrs, wpair, wall): (&Neighbors, &[Vec<f64>], &[WallSums]),
+    (nbrs, wpair, wall, surface): (&Neighbors, &[Vec<f64>], &[WallSums], &[u8]),
     (kind, pstar, vstar, pres): StepFields<'_>,
     dt: f64,
     (pos_new, vel_new): (&mut [[f64; 3]], &mut [[f64; 3]]),
 ) {
     let grad = Gradient::new(p, dt);
-    let walls = |i: usize| Some((p.polygons.as_ref()?, wall.get(i)?, &vstar[i]));
+    let gaps: Vec<f64> = match &p.polygons {
+        Some(w) if p.stabilization.wall_contact_gap => (0..pstar.len())
+            .into_par_iter()
+            .map(|i| gap_of(w, surface, pstar, dt, i))
+            .collect(),
+        _ => Vec::new(),
+    };
+    let walls = |i: usize| {
+        let gap = gaps.get(i).unwrap_or(&0.0);
+        Some((p.polygons.as_ref()?, wall.get(i)?, &vstar[i], gap))
+    };
     let k_dt = dt / p.rho;
     pos_new
         .par_iter_mut()
@@ -201,6 +216,17 @@ pub(crate) fn correct(
                 pn[a] = pi[a] + dt * dv;
             }
         });
+}
+
+/// Particle i's gap speed in the correction ([`Polygons::gap_speed`]):
+/// a free-surface particle's, 0 for the others, which touch the wall
+/// through the fluid between.
+fn gap_of(w: &Polygons, surface: &[u8], pstar: &[[f64; 3]], dt: f64, i: usize) -> f64 {
+    if surface.get(i) == Some(&super::pressure_poisson::SURFACE) {
+        w.gap_speed(&pstar[i], dt)
+    } else {
+        0.0
+    }
 }
 
 /// The corrected gradient A⁻¹ (1/n0) Σ (P_j − P̂_i) r_ij w / |r_ij|² with
@@ -390,6 +416,7 @@ mod tests {
                 rho_dt: p.rho / dt,
                 rho_g: p.g.map(|g| p.rho * g),
                 clamp: true,
+                gap_speed: 0.0,
             };
             let ws = walls.sums(&pos[c], &virt);
             let grad = Gradient::new(&p, dt);
@@ -397,7 +424,7 @@ mod tests {
                 c,
                 (&nb, &wrow),
                 (&kind, &pos, &pres),
-                Some((walls, &ws, &vstar)),
+                Some((walls, &ws, &vstar, &0.0)),
             );
             let want = p.rho * p.g[up];
             assert!(

@@ -356,6 +356,7 @@ fn virtual_of(p: &Params, s: &FluidState, vstar: &[[f64; 3]], dt: f64, i: usize)
         rho_dt: p.rho / dt,
         rho_g: p.g.map(|g| p.rho * g),
         clamp: p.stabilization.clamp_negative_pressure,
+        gap_speed: 0.0,
     }
 }
 
@@ -537,7 +538,7 @@ impl Step<'_> {
         sc.vel_new.resize(n, [0.0; 3]);
         gradient::correct(
             p,
-            (&sc.nbrs, &sc.wpair, &sc.wall),
+            (&sc.nbrs, &sc.wpair, &sc.wall, &sc.surface),
             (&s.kind, &sc.pstar, &sc.vstar, &sc.p_new),
             dt,
             (&mut sc.pos_new, &mut sc.vel_new),

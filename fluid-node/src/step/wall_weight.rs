@@ -24,7 +24,12 @@
 //!
 //! the normal part making V^{n+1}·n = V_w·n, the tangential part the
 //! hydrostatic pressure along the wall (at rest, V* = g Δt, P(y) = P_i + ρ g·o
-//! exactly). The wall's flux is in that condition, so the walls add nothing
+//! exactly). A free-surface particle (a jet's tip, a splash) is in contact
+//! only once it reaches its rest distance l0/2 from the wall: in its
+//! pressure gradient the approach (V*_i − V_w)·n < 0 is removed only beyond
+//! the gap's speed g/Δt, g its distance to the wall less l0/2
+//! (`stabilization.wall_contact_gap`, [`Polygons::gap_speed`]); the others
+//! touch the wall through the fluid between and take the whole condition. The wall's flux is in that condition, so the walls add nothing
 //! to eq. 3's divergence. With W_n, W_l eq. 1's weight at the
 //! number-density and the Laplacian radius:
 //!
@@ -64,6 +69,9 @@ pub(crate) struct Virtual {
     pub rho_dt: f64,
     pub rho_g: [f64; 3],
     pub clamp: bool,
+    /// The particle's gap to the wall beyond its rest distance, over Δt
+    /// ([`Polygons::gap_speed`]; 0 with the gap off).
+    pub gap_speed: f64,
 }
 
 impl Virtual {
@@ -72,11 +80,26 @@ impl Virtual {
     /// least −P_i with `clamp` (the dry wall above the water is at the
     /// air's P = 0, not pulling the water up).
     /// `vw` is the wall's velocity along `n` there (0 on a rigid wall).
+    /// The normal velocity (V* − V_w)·n the Neumann condition removes. An
+    /// approach (n points out of the wall, so (V* − V_w)·n < 0) is removed
+    /// only beyond what the particle's gap covers in the step: a particle
+    /// that does not reach its rest distance within Δt does not touch the
+    /// wall yet.
+    #[inline(always)]
+    fn normal_speed(&self, n: &[f64; 3], vw: f64) -> f64 {
+        let u = dot3(&self.vstar, n) - vw;
+        if u < 0.0 {
+            (u + self.gap_speed).min(0.0)
+        } else {
+            u
+        }
+    }
+
     #[inline(always)]
     fn offset(&self, o: &[f64; 3], n: &[f64; 3], vw: f64) -> f64 {
         let on = dot3(o, n);
         let t = [o[0] - on * n[0], o[1] - on * n[1], o[2] - on * n[2]];
-        let d = self.rho_dt * (dot3(&self.vstar, n) - vw) * on + dot3(&self.rho_g, &t);
+        let d = self.rho_dt * self.normal_speed(n, vw) * on + dot3(&self.rho_g, &t);
         if self.clamp {
             d.max(-self.p_i)
         } else {
@@ -452,6 +475,14 @@ impl Polygons {
         (0.5 + self.surface.depth(y) / self.l0).clamp(0.0, 1.0)
     }
 
+    /// A particle's gap to the walls beyond its rest distance l0/2 (where
+    /// a particle of the initial lattice sits), over `dt`: the normal speed
+    /// it may approach at without reaching that distance within the step.
+    #[inline(always)]
+    pub(crate) fn gap_speed(&self, x: &[f64; 3], dt: f64) -> f64 {
+        (-self.depth(x) - 0.5 * self.l0).max(0.0) / dt
+    }
+
     /// Is a particle at `x` in reach of the walls?
     #[inline(always)]
     pub(crate) fn near(&self, x: &[f64; 3]) -> bool {
@@ -634,6 +665,7 @@ mod tests {
             rho_dt: 1e7,
             rho_g: [0.0, -9810.0, 0.0],
             clamp: true,
+            gap_speed: 0.0,
         }
     }
 
@@ -678,6 +710,43 @@ mod tests {
             x[up] = 0.1;
             assert_eq!(w.sums(&x, &rest()), WallSums::default());
         }
+    }
+
+    /// A particle 1.5 l0 above the floor has a gap of l0 to its rest
+    /// distance: an approach that does not cover it within the step loads
+    /// its virtual points as no approach does (the hydrostatic part only);
+    /// a faster one as the approach less the gap's speed.
+    #[test]
+    fn an_approach_within_the_gap_is_not_stopped() {
+        let w = walls(2);
+        let (l0, dt) = (0.01, 1e-3);
+        let x = [0.1, 1.5 * l0, 0.0];
+        let gap = w.gap_speed(&x, dt);
+        assert!((gap - l0 / dt).abs() < 1e-9 * gap, "{gap}");
+        let at = |u: f64, gap_speed: f64| {
+            let virt = Virtual {
+                vstar: [0.0, -u, 0.0],
+                rho_dt: 1000.0 / dt,
+                p_i: 5e3,
+                gap_speed,
+                ..rest()
+            };
+            (w.sums(&x, &virt).known, w.gradient_sum(&x, 0.0, &virt))
+        };
+        let (slow, still) = (at(0.5 * gap, gap), at(0.0, 0.0));
+        assert_eq!(slow, still);
+        let (fast, reduced) = (at(3.0 * gap, gap), at(2.0 * gap, 0.0));
+        assert!(
+            (fast.0 - reduced.0).abs() < 1e-9 * reduced.0.abs(),
+            "{fast:?} vs {reduced:?}"
+        );
+        assert!((fast.1[1] - reduced.1[1]).abs() < 1e-9 * reduced.1[1].abs());
+        assert!(
+            fast.0 > still.0,
+            "the approach beyond the gap raises the wall's pressure"
+        );
+        // Without the gap, the slow approach is stopped too.
+        assert!(at(0.5 * gap, 0.0).0 > still.0);
     }
 
     /// The sums vary continuously as a particle approaches the floor from
@@ -847,6 +916,7 @@ mod tests {
                 rho_dt: rho / dt,
                 rho_g: g.map(|v| rho * v),
                 clamp: true,
+                gap_speed: 0.0,
             };
             let got = w.sums(&x, &virt).known;
             assert!(
