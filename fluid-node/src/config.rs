@@ -336,13 +336,14 @@ pub struct StabilizationSpec {
     /// Set negative pressures to 0 after the PPE (default true).
     #[serde(default = "d_true")]
     pub clamp_negative_pressure: bool,
-    /// Polygon walls (default true): in the pressure gradient of a
+    /// Polygon walls (default false): in the pressure gradient of a
     /// free-surface particle, the Neumann condition removes its approach to
     /// a wall only beyond what its gap to its rest distance (l0/2 from the
-    /// wall) covers in the step (`step/wall_weight.rs`). Without it a jet's
-    /// leading particles are stopped in one step up to re before they reach
-    /// the wall, and the first impact's pressure doubles (docs/walls.md).
-    #[serde(default = "d_true")]
+    /// wall, at the step's start) covers in the step (`step/wall_weight.rs`).
+    /// It halves the paper case's first impact peak at Courant 0.1 and
+    /// multiplies it by five at 0.5 (docs/walls.md § The first impact's
+    /// pressure), so it is opt-in.
+    #[serde(default = "d_false")]
     pub wall_contact_gap: bool,
     /// Collision (anti-clustering) safeguard (default true).
     #[serde(default = "d_true")]
@@ -441,7 +442,7 @@ impl Default for StabilizationSpec {
     fn default() -> Self {
         Self {
             clamp_negative_pressure: true,
-            wall_contact_gap: true,
+            wall_contact_gap: false,
             collision: true,
             collision_distance: d_coll_dist(),
             wall_collision_distance: d_wall_coll(),

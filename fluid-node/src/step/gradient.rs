@@ -179,7 +179,8 @@ pub(crate) type StepFields<'a> = (&'a [Kind], &'a [[f64; 3]], &'a [[f64; 3]], &'
 /// keep V* and r*. Writes V^{n+1} and r^{n+1}.
 pub(crate) fn correct(
     p: &Params,
-    (nbrs, wpair, wall, surface): (&Neighbors, &[Vec<f64>], &[WallSums], &[u8]),
+    (nbrs, wpair, wall): (&Neighbors, &[Vec<f64>], &[WallSums]),
+    (surface, start): (&[u8], &[[f64; 3]]),
     (kind, pstar, vstar, pres): StepFields<'_>,
     dt: f64,
     (pos_new, vel_new): (&mut [[f64; 3]], &mut [[f64; 3]]),
@@ -188,7 +189,7 @@ pub(crate) fn correct(
     let gaps: Vec<f64> = match &p.polygons {
         Some(w) if p.stabilization.wall_contact_gap => (0..pstar.len())
             .into_par_iter()
-            .map(|i| gap_of(w, surface, pstar, dt, i))
+            .map(|i| gap_of(w, surface, start, dt, i))
             .collect(),
         _ => Vec::new(),
     };
@@ -220,10 +221,13 @@ pub(crate) fn correct(
 
 /// Particle i's gap speed in the correction ([`Polygons::gap_speed`]):
 /// a free-surface particle's, 0 for the others, which touch the wall
-/// through the fluid between.
-fn gap_of(w: &Polygons, surface: &[u8], pstar: &[[f64; 3]], dt: f64, i: usize) -> f64 {
+/// through the fluid between. The gap is the one at the step's start
+/// `start` (r^n), since the correction moves the particle from there:
+/// r^{n+1} = r^n + Δt V^{n+1}, so an approach of at most g/Δt ends at the
+/// rest distance.
+fn gap_of(w: &Polygons, surface: &[u8], start: &[[f64; 3]], dt: f64, i: usize) -> f64 {
     if surface.get(i) == Some(&super::pressure_poisson::SURFACE) {
-        w.gap_speed(&pstar[i], dt)
+        w.gap_speed(&start[i], dt)
     } else {
         0.0
     }

@@ -538,7 +538,8 @@ impl Step<'_> {
         sc.vel_new.resize(n, [0.0; 3]);
         gradient::correct(
             p,
-            (&sc.nbrs, &sc.wpair, &sc.wall, &sc.surface),
+            (&sc.nbrs, &sc.wpair, &sc.wall),
+            (&sc.surface, &s.pos),
             (&s.kind, &sc.pstar, &sc.vstar, &sc.p_new),
             dt,
             (&mut sc.pos_new, &mut sc.vel_new),

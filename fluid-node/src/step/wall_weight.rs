@@ -24,12 +24,13 @@
 //!
 //! the normal part making V^{n+1}·n = V_w·n, the tangential part the
 //! hydrostatic pressure along the wall (at rest, V* = g Δt, P(y) = P_i + ρ g·o
-//! exactly). A free-surface particle (a jet's tip, a splash) is in contact
-//! only once it reaches its rest distance l0/2 from the wall: in its
-//! pressure gradient the approach (V*_i − V_w)·n < 0 is removed only beyond
-//! the gap's speed g/Δt, g its distance to the wall less l0/2
-//! (`stabilization.wall_contact_gap`, [`Polygons::gap_speed`]); the others
-//! touch the wall through the fluid between and take the whole condition. The wall's flux is in that condition, so the walls add nothing
+//! exactly). With `stabilization.wall_contact_gap` (opt-in), a free-surface
+//! particle (a jet's tip, a splash) is in contact only once it reaches its
+//! rest distance l0/2 from the wall: in its pressure gradient the approach
+//! (V*_i − V_w)·n < 0 is removed only beyond the gap's speed g/Δt, g its
+//! distance to the wall at the step's start less l0/2
+//! ([`Polygons::gap_speed`]); the others touch the wall through the fluid
+//! between and take the whole condition. The wall's flux is in that condition, so the walls add nothing
 //! to eq. 3's divergence. With W_n, W_l eq. 1's weight at the
 //! number-density and the Laplacian radius:
 //!
