@@ -7,7 +7,9 @@
 //! the curved, off-lattice surface's deficit is an open problem of the
 //! polygon walls (docs/walls.md § What is left).
 //!
-//! `cargo run --release -p fluid-node --example cylinder_at_rest`
+//! `cargo run --release -p fluid-node --example cylinder_at_rest [END [KEY=VALUE ...]]`:
+//! END (s, default 0.6) ends the run, the means over its last third; the
+//! KEY=VALUE pairs set scene keys as `--set` does.
 
 use fluid_node::participant::build;
 use scene::SceneDoc;
@@ -59,13 +61,18 @@ fn still_layer(l0: f64, depth: f64) -> String {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (l0, depth) = (0.015, 0.09);
-    let sets = [
+    let mut sets = vec![
         still_layer(l0, depth),
         "fluid.stabilization.dynamic_stabilization=0.2".to_string(),
     ];
+    sets.extend(std::env::args().skip(2));
     let doc = SceneDoc::load(Path::new(SCENE), &sets)?;
+    let end: f64 = match std::env::args().nth(1) {
+        Some(a) => a.parse().map_err(|e| format!("END `{a}`: {e}"))?,
+        None => 0.6,
+    };
     let (_, mut fluid) = build(&doc)?;
-    fluid.advance_to(0.6, None, |_| {})?;
+    fluid.advance_to(end, None, |_| {})?;
     let columns = fluid.sensor_columns().to_vec();
     let rows = fluid.take_sensor_rows();
     let width = columns.len() + 1;
@@ -73,7 +80,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let c = 1 + columns.iter().position(|n| n == name)?;
         let late: Vec<f64> = rows
             .chunks_exact(width)
-            .filter(|r| r[0] > 0.4)
+            .filter(|r| r[0] > end * 2.0 / 3.0)
             .map(|r| r[c])
             .collect();
         (!late.is_empty()).then(|| late.iter().sum::<f64>() / late.len() as f64)
@@ -90,7 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "{name}: {got:.4} against hydrostatic {want:.4} ({:+.1} %)",
                 100.0 * (got / want - 1.0)
             ),
-            None => println!("{name}: no rows after 0.4 s"),
+            None => println!("{name}: no rows in the last third"),
         }
     }
     Ok(())
