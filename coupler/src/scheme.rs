@@ -669,7 +669,9 @@ impl Coupling {
             side.can_defer = caps.defer;
             side.deferred = false;
             side.can_carry = caps.checkpoint_in_advance;
-            side.pending = None;
+            if side.pending.take().is_some() {
+                side.carried_checkpoints -= 1;
+            }
             let old = &side.reply;
             if reply.mesh.len() != old.mesh.len() || reply.probes != old.probes {
                 return Err(CouplingError::Reply {

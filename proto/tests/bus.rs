@@ -330,23 +330,20 @@ fn checkpoints_carried_by_advance_act_as_the_separate_calls() {
         read_first.message
     );
     let x = |r: &AdvanceReply| field(&r.fields, "displacement").map(|f| f.values[0]);
-    let r = remote
-        .advance(&with(Some(proto::CheckpointOp::Write), 0, 0, 0.0, 2.0))
-        .expect("advance, write carried");
-    assert_eq!(x(&r), Some(1.0));
-    // Without the restore the state would be 1 + 0.5 * 4 = 3.
-    let r = remote
-        .advance(&with(Some(proto::CheckpointOp::Read), 0, 1, 0.0, 4.0))
-        .expect("advance, read carried");
-    assert_eq!(x(&r), Some(2.0));
-    let r = remote
-        .advance(&with(Some(proto::CheckpointOp::Write), 1, 0, 0.5, 2.0))
-        .expect("next window, write carried");
-    assert_eq!(x(&r), Some(3.0));
-    let r = remote
-        .advance(&with(Some(proto::CheckpointOp::Read), 1, 1, 0.5, 0.0))
-        .expect("read carried");
-    assert_eq!(x(&r), Some(2.0));
+    use proto::CheckpointOp::{Read, Write};
+    // (op, window, iteration, t, force, displacement after the pass); at
+    // the second, without the restore the state would be 1 + 0.5 * 4 = 3.
+    for (op, window, iteration, t, f, want) in [
+        (Write, 0, 0, 0.0, 2.0, 1.0),
+        (Read, 0, 1, 0.0, 4.0, 2.0),
+        (Write, 1, 0, 0.5, 2.0, 3.0),
+        (Read, 1, 1, 0.5, 0.0, 2.0),
+    ] {
+        let r = remote
+            .advance(&with(Some(op), window, iteration, t, f))
+            .unwrap_or_else(|e| panic!("{op:?} carried, window {window}: {e:?}"));
+        assert_eq!(x(&r), Some(want), "{op:?}, window {window}");
+    }
     remote.finalize().expect("finalize");
     assert_eq!(server.join().expect("serve"), ServeEnd::Finalized);
 }
